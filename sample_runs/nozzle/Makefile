@@ -1,0 +1,33 @@
+# The thruster nozzle of the ICCMS 2012 paper: a spring-mass-damper (m = 2 kg, k = 6000 N/m,
+# c = 5 N s/m) driven by a random force, measured by an accelerometer (and a displacement variant).
+ROOT    := $(abspath ../..)
+SYSDIAG ?= $(shell command -v sysdiag 2>/dev/null || echo $(ROOT)/.venv/bin/sysdiag)
+CONFIG  := $(ROOT)/configs/nozzle.yaml
+CONFIG_X := $(ROOT)/configs/nozzle-displacement.yaml
+RUNS    := runs
+
+.PHONY: all acquire clean
+all: acquire
+
+acquire: $(RUNS)/data.h5 $(RUNS)/valid.h5 $(RUNS)/pulse.csv $(RUNS)/today.h5 $(RUNS)/data_disp.h5
+
+$(RUNS):
+	mkdir -p $@
+
+$(RUNS)/data.h5: $(CONFIG) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG) -e estimation -o $@
+
+$(RUNS)/valid.h5: $(CONFIG) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG) -e validation -o $@
+
+$(RUNS)/pulse.csv: $(CONFIG) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG) -e servo_pulse -o $@
+
+$(RUNS)/today.h5: $(CONFIG) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG) -e stiffness_fault -o $@
+
+$(RUNS)/data_disp.h5: $(CONFIG_X) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG_X) -e estimation -o $@
+
+clean:
+	rm -rf $(RUNS)

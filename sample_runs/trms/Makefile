@@ -1,0 +1,26 @@
+# The twin-rotor MIMO system of the Proc IMechE 2002 paper, pitch axis: the identified 4th-order
+# model of its eq. 11 at Ts = 0.2 s, excited by a 60 s PRBS, validated on a 3211 and a doublet.
+ROOT    := $(abspath ../..)
+SYSDIAG ?= $(shell command -v sysdiag 2>/dev/null || echo $(ROOT)/.venv/bin/sysdiag)
+CONFIG  := $(ROOT)/configs/trms.yaml
+RUNS    := runs
+
+.PHONY: all acquire clean
+all: acquire
+
+acquire: $(RUNS)/estimation.h5 $(RUNS)/valid_3211.h5 $(RUNS)/valid_doublet.h5
+
+$(RUNS):
+	mkdir -p $@
+
+$(RUNS)/estimation.h5: $(CONFIG) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG) -e estimation -o $@
+
+$(RUNS)/valid_3211.h5: $(CONFIG) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG) -e validation_3211 -o $@
+
+$(RUNS)/valid_doublet.h5: $(CONFIG) | $(RUNS)
+	$(SYSDIAG) acquire -c $(CONFIG) -e validation_doublet -o $@
+
+clean:
+	rm -rf $(RUNS)

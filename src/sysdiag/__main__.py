@@ -1,0 +1,3 @@
+from sysdiag.cli.main import entry
+
+entry()

@@ -1,0 +1,1 @@
+"""Acquisition sources: simulation, file import, serial streaming; checks and repairs."""

@@ -1,0 +1,1 @@
+"""Reading and writing sysdiag artifacts: envelope, deterministic JSON, atomic writes, datasets."""

@@ -1,0 +1,95 @@
+"""The envelope every artifact carries: kind, schema version, provenance, config, seed."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+from typing import Any
+
+from sysdiag import __version__
+from sysdiag.errors import InputDataError
+
+SCHEMA_VERSION = 1
+KINDS = ("dataset", "model", "frf", "params", "validation", "diagnosis")
+
+
+def sha256_file(path: str | os.PathLike, block: int = 1 << 20) -> str:
+    """Hex sha256 of a file, read in blocks so memory stays flat."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def make_envelope(
+    kind: str,
+    inputs: list[str | os.PathLike] | None = None,
+    config: dict | None = None,
+    seed: int | None = None,
+) -> dict[str, Any]:
+    """Build the envelope for an artifact.
+
+    Parameters
+    ----------
+    kind : str
+        One of ``KINDS``.
+    inputs : list of path-like, optional
+        Files the artifact was computed from; each is recorded with its sha256.
+    config : dict, optional
+        The resolved config section used.
+    seed : int, optional
+        Random seed used, if any.
+
+    Returns
+    -------
+    dict
+        Envelope with ``kind``, ``schema_version``, ``sysdiag_version``, ``inputs``, ``config``,
+        ``seed``. No time stamp: the same inputs give byte-identical artifacts.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"unknown artifact kind {kind!r}")
+    files = []
+    for p in inputs or []:
+        p = Path(p)
+        digest = sha256_file(p) if p.is_file() else None
+        files.append({"path": p.as_posix(), "sha256": digest})
+    return {
+        "kind": kind,
+        "schema_version": SCHEMA_VERSION,
+        "sysdiag_version": __version__,
+        "inputs": files,
+        "config": config or {},
+        "seed": seed,
+    }
+
+
+def check_envelope(envelope: dict, expected_kind: str, path: str | os.PathLike) -> dict:
+    """Refuse an artifact of the wrong kind or of a newer schema, with one clear line.
+
+    Raises
+    ------
+    InputDataError
+        If the kind differs or the schema version is newer than this sysdiag understands.
+    """
+    kind = envelope.get("kind")
+    if kind != expected_kind:
+        raise InputDataError(
+            f"{path}: is a {kind or 'non-sysdiag'} artifact, expected a {expected_kind}",
+            hint=_kind_hint(expected_kind),
+        )
+    version = envelope.get("schema_version")
+    if not isinstance(version, int) or version > SCHEMA_VERSION:
+        raise InputDataError(
+            f"{path}: schema version {version} is newer than this sysdiag understands "
+            f"({SCHEMA_VERSION})",
+            hint="upgrade sysdiag",
+        )
+    return envelope
+
+
+def _kind_hint(kind: str) -> str:
+    if kind == "dataset":
+        return "a dataset comes from `sysdiag acquire`; import raw files with `acquire --from`"
+    return f"a {kind} artifact is written by its own sysdiag command"

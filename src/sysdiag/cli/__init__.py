@@ -1,0 +1,1 @@
+"""The sysdiag command line (click). Thin: parse, load config, call the core, write, print."""

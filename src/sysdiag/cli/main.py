@@ -1,0 +1,107 @@
+"""The ``sysdiag`` command group and the one place where errors become exit codes.
+
+Exit codes: 0 done (or a verdict that passed), 1 a failed verdict, 2 bad usage, config or input
+data, 3 estimation failed, 4 internal error (traceback only with ``--debug``).
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+
+import click
+
+from sysdiag import __version__
+from sysdiag.errors import SysdiagError
+
+EXIT_OK, EXIT_VERDICT, EXIT_USAGE, EXIT_ESTIMATION, EXIT_INTERNAL = 0, 1, 2, 3, 4
+
+COMMANDS = {
+    "acquire": ("sysdiag.cli.acquire_cmd", "acquire"),
+    "config": ("sysdiag.cli.config_cmd", "config"),
+}
+
+
+class LazyGroup(click.Group):
+    """Import each command's module only when it runs, so ``sysdiag --help`` starts fast."""
+
+    def list_commands(self, ctx):
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx, name):
+        if name not in COMMANDS:
+            return None
+        import importlib
+
+        module, attr = COMMANDS[name]
+        return getattr(importlib.import_module(module), attr)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="sysdiag")
+@click.option("--debug", is_flag=True, help="Show tracebacks for errors.")
+def cli(debug):
+    """sysdiag: system identification and model-based fault diagnosis.
+
+    Each command reads artifacts and writes artifacts, so make, DVC or a CI job can drive the
+    chain acquire -> identify -> bode -> extract-params -> validate -> diagnose.
+
+    \b
+    $ sysdiag acquire -c configs/nozzle.yaml -o runs/nozzle/data.h5
+    $ sysdiag acquire --from rec.csv --input force_N --output accel_m_s2 -o data.h5
+    $ sysdiag config check configs/nozzle.yaml
+
+    Exit codes: 0 done, 1 verdict failed, 2 bad usage/config/data, 3 estimation failed,
+    4 internal error.
+    """
+
+
+def _debug_requested(argv: list[str]) -> bool:
+    return "--debug" in argv
+
+
+def run(argv: list[str] | None = None) -> int:
+    """Run the command line with ``argv`` and return the exit code (never raises)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = _debug_requested(argv)
+    try:
+        cli.main(args=[a for a in argv if a != "--debug"], prog_name="sysdiag",
+                 standalone_mode=False)
+        return EXIT_OK
+    except SysdiagError as exc:
+        if debug:
+            traceback.print_exc()
+        click.echo(f"error: {exc.one_line()}", err=True)
+        return exc.exit_code
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("error: aborted", err=True)
+        return EXIT_USAGE
+    except click.ClickException as exc:
+        if debug:
+            traceback.print_exc()
+        message = " ".join(exc.format_message().split())
+        ctx = getattr(exc, "ctx", None)
+        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        click.echo(f"error: {message}{where}", err=True)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        click.echo("error: interrupted", err=True)
+        return 130
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception as exc:  # a bug: keep the one-line contract unless --debug
+        if debug:
+            traceback.print_exc()
+        click.echo(
+            f"error: internal error: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}"
+            " (a bug in sysdiag; rerun with --debug for the traceback)",
+            err=True,
+        )
+        return EXIT_INTERNAL
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    sys.exit(run())

@@ -1,0 +1,149 @@
+"""Time-domain input/output data: the one data type every estimator takes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sysdiag.errors import InputDataError
+
+QUANTITIES = (
+    "force",
+    "voltage",
+    "current",
+    "torque",
+    "displacement",
+    "velocity",
+    "acceleration",
+    "angle",
+    "angular_velocity",
+    "temperature",
+    "pressure",
+    "other",
+)
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One recorded signal.
+
+    Parameters
+    ----------
+    name : str
+        Column name without unit, e.g. ``"force"``.
+    unit : str
+        Physical unit, e.g. ``"N"`` or ``"m/s^2"``.
+    quantity : str
+        What the channel measures (one of ``QUANTITIES``).
+    role : {"input", "output"}
+        Whether the channel excites the system or responds to it.
+    """
+
+    name: str
+    unit: str = ""
+    quantity: str = "other"
+    role: str = "output"
+
+    @property
+    def column(self) -> str:
+        """CSV column name carrying the unit, e.g. ``force_N`` or ``accel_m_s2``."""
+        return column_name(self.name, self.unit)
+
+    def to_dict(self) -> dict:
+        """Plain-dict form for artifact headers."""
+        return {"name": self.name, "unit": self.unit, "quantity": self.quantity, "role": self.role}
+
+
+def column_name(name: str, unit: str) -> str:
+    """Join a channel name and unit into a CSV-safe column name.
+
+    ``("accel", "m/s^2")`` gives ``"accel_m_s2"``; an empty unit gives the name alone.
+    """
+    if not unit:
+        return name
+    safe = unit.replace("/", "_").replace("^", "").replace("*", "").replace(" ", "")
+    safe = safe.replace("(", "").replace(")", "").replace("%", "pct")
+    return f"{name}_{safe}"
+
+
+@dataclass
+class IOData:
+    """Uniformly sampled input/output record, always MIMO-shaped.
+
+    Parameters
+    ----------
+    u : ndarray, shape (n_samples, n_inputs)
+        Input samples.
+    y : ndarray, shape (n_samples, n_outputs)
+        Output samples.
+    ts : float
+        Sample time in seconds.
+    inputs, outputs : list of Channel
+        Channel descriptions, one per column of ``u`` and ``y``.
+    t0 : float
+        Time of the first sample in seconds.
+    meta : dict
+        Free-form provenance (source file, signal summary, seed ...).
+    """
+
+    u: np.ndarray
+    y: np.ndarray
+    ts: float
+    inputs: list[Channel] = field(default_factory=list)
+    outputs: list[Channel] = field(default_factory=list)
+    t0: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.u = _as_2d(self.u, "u")
+        self.y = _as_2d(self.y, "y")
+        if self.u.shape[0] != self.y.shape[0]:
+            raise InputDataError(
+                f"input has {self.u.shape[0]} samples but output has {self.y.shape[0]}"
+            )
+        if not (self.ts > 0 and np.isfinite(self.ts)):
+            raise InputDataError(f"sample time must be positive and finite, got {self.ts}")
+        if not self.inputs:
+            self.inputs = [Channel(f"u{i + 1}", role="input") for i in range(self.u.shape[1])]
+        if not self.outputs:
+            self.outputs = [Channel(f"y{i + 1}", role="output") for i in range(self.y.shape[1])]
+        if len(self.inputs) != self.u.shape[1] or len(self.outputs) != self.y.shape[1]:
+            raise InputDataError("channel descriptions do not match the number of data columns")
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples."""
+        return self.u.shape[0]
+
+    @property
+    def time(self) -> np.ndarray:
+        """Time stamps in seconds, ``t0 + k * ts``."""
+        return self.t0 + self.ts * np.arange(self.n_samples)
+
+    @property
+    def channels(self) -> list[Channel]:
+        """Inputs then outputs."""
+        return [*self.inputs, *self.outputs]
+
+    def select(self, start: int = 0, stop: int | None = None) -> IOData:
+        """Samples ``start:stop`` as a new record (views, not copies)."""
+        stop = self.n_samples if stop is None else stop
+        return IOData(
+            self.u[start:stop],
+            self.y[start:stop],
+            self.ts,
+            list(self.inputs),
+            list(self.outputs),
+            self.t0 + start * self.ts,
+            dict(self.meta),
+        )
+
+
+def _as_2d(a, name: str) -> np.ndarray:
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2:
+        raise InputDataError(f"{name} must be 1-D or 2-D (n_samples, n_channels), got {arr.ndim}-D")
+    return arr

@@ -1,0 +1,65 @@
+"""Error hierarchy: every error sysdiag raises on purpose carries its exit code and a hint."""
+
+from __future__ import annotations
+
+
+class SysdiagError(Exception):
+    """Base of all deliberate sysdiag errors.
+
+    Parameters
+    ----------
+    message : str
+        One line naming the file, field or row at fault.
+    hint : str, optional
+        What the user can do about it.
+    """
+
+    exit_code = 4
+
+    def __init__(self, message: str, hint: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.hint = hint
+
+    def one_line(self) -> str:
+        """The message and hint as the single line printed on stderr."""
+        text = " ".join(self.message.split())
+        if self.hint:
+            text += f" (hint: {' '.join(self.hint.split())})"
+        return text
+
+
+class VerdictFailure(SysdiagError):
+    """A validation failed its thresholds or a fault was detected (exit 1)."""
+
+    exit_code = 1
+
+
+class UsageError(SysdiagError):
+    """Bad command-line usage (exit 2)."""
+
+    exit_code = 2
+
+
+class ConfigError(UsageError):
+    """Invalid YAML, unknown key, wrong type or value in a config (exit 2)."""
+
+
+class InputDataError(UsageError):
+    """A data file is missing, unreadable, of the wrong kind, or its content is invalid (exit 2)."""
+
+
+class OutputPathError(UsageError):
+    """An output cannot be written where it was asked (exit 2)."""
+
+
+class EstimationError(SysdiagError):
+    """Estimation failed: poor excitation, no convergence, singular problem (exit 3)."""
+
+    exit_code = 3
+
+
+class InternalError(SysdiagError):
+    """A bug in sysdiag (exit 4)."""
+
+    exit_code = 4
