@@ -51,8 +51,23 @@ def main() -> int:
     t0 = time.perf_counter()
     write_recording(raw, args.samples, ts)
     t_write = time.perf_counter() - t0
-    cmd = [sys.executable, "-m", "sysdiag", "acquire", "--from", str(raw), "--time", "time",
-           "--input", "force", "--output", "accel", "-o", str(out), "-q"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sysdiag",
+        "acquire",
+        "--from",
+        str(raw),
+        "--time",
+        "time",
+        "--input",
+        "force",
+        "--output",
+        "accel",
+        "-o",
+        str(out),
+        "-q",
+    ]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0

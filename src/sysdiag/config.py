@@ -97,9 +97,11 @@ class AcquireConfig(StrictModel):
             return self
         if name not in self.experiments:
             known = ", ".join(sorted(self.experiments)) or "none defined"
+            suggestion = _did_you_mean(name, list(self.experiments))
             raise ConfigError(
-                f"acquire.experiments: no experiment '{name}' (known: {known})",
-                hint=_did_you_mean(name, list(self.experiments)),
+                f"acquire.experiments: no experiment '{name}'"
+                + (f", {suggestion}" if suggestion else "")
+                + f" (known: {known})"
             )
         exp = self.experiments[name]
         update = {

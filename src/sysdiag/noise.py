@@ -10,9 +10,11 @@ den(q^-1)``:
 * ``use_model`` (polynomial plants only): ``H_i = C_i / (A_i D_i)`` of output ``i``, i.e. ARMAX
   / Box-Jenkins noise.
 
-Stable filters start in their stationary regime: a burn-in of up to ``MAX_BURN_IN`` samples
-(until the slowest pole has decayed to 1e-12) is generated and discarded. A model noise filter
-with poles on or outside the unit circle starts from rest instead.
+Filtered noise starts in its stationary regime: a burn-in (the filter order for FIR filters,
+plus the samples for the slowest pole to decay to 1e-12 for IIR ones, at most ``MAX_BURN_IN``)
+is generated first and discarded. White noise has no burn-in: channel ``i`` is
+``sigma * rng.standard_normal((N, ny))[:, i]``. A model noise filter with poles on or outside
+the unit circle starts from rest instead.
 
 Level
 -----
@@ -119,16 +121,17 @@ def filter_h2_norm(num, den) -> float:
     length = max(num.size, den.size)
     num = np.pad(num, (0, length - num.size)) / den[0]
     den = np.pad(den, (0, length - den.size)) / den[0]
-    if length == 1:
+    if length == 1 or not np.any(num[1:] - num[0] * den[1:]):
         return float(abs(num[0]))
-    a, b, c, d = signal.tf2ss(num, den)
+    a, b, c, d = companion_realization(num, den)
     p = linalg.solve_discrete_lyapunov(a, b @ b.T)
     return float(np.sqrt((c @ p @ c.T + d @ d.T)[0, 0]))
 
 
-def _burn_in(den) -> int:
+def _burn_in(num, den) -> int:
+    """Samples to discard so that the filter output is stationary (0 for white noise)."""
     r = _max_pole_radius(den)
-    order = len(den)
+    order = max(len(num), len(den)) - 1
     if r >= 1.0:
         return 0
     if r == 0.0:
@@ -190,7 +193,7 @@ def generate_noise(
     else:
         filters = [(np.ones(1), np.ones(1))] * ny
         shape = "white"
-    burn = max(_burn_in(a) for _, a in filters)
+    burn = max(_burn_in(b, a) for b, a in filters)
     rng = np.random.default_rng(used_seed)
     white = rng.standard_normal((n + burn, ny))
     noise = np.empty((n, ny))
@@ -225,3 +228,119 @@ def generate_noise(
         "snr_db": snr,
     }
     return noise, info
+
+
+# --- discrete-time linear-system helpers used by sysdiag.plants ----------------------------
+
+
+def companion_realization(num: np.ndarray, den: np.ndarray):
+    """Controllable canonical realisation of a proper SISO ``num/den`` (descending powers)."""
+    num, den = num / den[0], den / den[0]
+    n = den.size - 1
+    num = np.concatenate([np.zeros(n + 1 - num.size), num])
+    d = num[0]
+    if n == 0 or not np.any(num):
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[d]])
+    a = np.eye(n, k=-1)
+    a[0, :] = -den[1:]
+    b = np.zeros((n, 1))
+    b[0, 0] = 1.0
+    return a, b, (num[1:] - d * den[1:])[None, :], np.array([[d]])
+
+
+def simulate_discrete_ss(a, b, c, d, u: np.ndarray, x0=None, block: int = 64, state_at=None):
+    """Response of ``x[k+1] = a x + b u[k]``, ``y[k] = c x[k] + d u[k]`` from state `x0`.
+
+    The record is cut in blocks of `block` samples: block start states follow a short
+    recursion with ``a^block`` and the outputs inside all blocks are computed at once from
+    Markov parameters, which is exact and vectorised.
+
+    Parameters
+    ----------
+    a, b, c, d : ndarray
+        Discrete state-space matrices.
+    u : ndarray, shape (N, nu)
+        Input.
+    x0 : ndarray, shape (n,), optional
+        Initial state (zeros by default).
+    block : int, optional
+        Block length.
+    state_at : int, optional
+        Sample index ``0 <= state_at <= N`` whose state is returned (default N).
+
+    Returns
+    -------
+    y : ndarray, shape (N, ny)
+        Output.
+    x : ndarray, shape (n,)
+        State at sample `state_at` (by default at N, after the last input).
+    """
+    n_samp, nu = u.shape
+    n, ny = a.shape[0], c.shape[0]
+    x0 = np.zeros(n) if x0 is None else np.asarray(x0, float)
+    state_at = n_samp if state_at is None else int(state_at)
+    if not 0 <= state_at <= n_samp:
+        raise ValueError(f"state_at = {state_at} outside [0, {n_samp}]")
+    if n == 0 or n_samp == 0:
+        return u @ d.T, x0.copy()
+    L = max(1, min(block, n_samp))
+    nb = -(-n_samp // L)
+    up = np.zeros((nb * L, nu))
+    up[:n_samp] = u
+    obs, ctrl, markov = np.empty((L, ny, n)), np.empty((L, n, nu)), np.empty((L, ny, nu))
+    ca, ab = c.copy(), b.copy()
+    markov[0] = d
+    for i in range(L):
+        obs[i], ctrl[L - 1 - i] = ca, ab  # obs[i] = c a^i, ctrl[j] = a^(L-1-j) b
+        if i + 1 < L:
+            markov[i + 1] = ca @ b
+        ca, ab = ca @ a, a @ ab
+    a_l = np.linalg.matrix_power(a, L)
+    ub = up.reshape(nb, L * nu)
+    w = ub @ ctrl.transpose(1, 0, 2).reshape(n, L * nu).T
+    xs = np.empty((nb + 1, n))
+    xs[0] = x0
+    for k in range(nb):
+        xs[k + 1] = a_l @ xs[k] + w[k]
+    toep = np.zeros((L, ny, L, nu))
+    for i in range(L):
+        toep[i, :, : i + 1, :] = markov[i::-1].transpose(1, 0, 2)
+    y = np.einsum("ipn,bn->bip", obs, xs[:nb]).reshape(nb, L * ny)
+    y += ub @ toep.reshape(L * ny, L * nu).T
+    k_last = state_at // L
+    x = xs[k_last]
+    for k in range(k_last * L, state_at):
+        x = a @ x + b @ u[k]
+    return y.reshape(nb * L, ny)[:n_samp], x
+
+
+def assemble_tf_grid(elements) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Block-diagonal MIMO state space from a ``[ny][nu]`` grid of SISO ``(num, den)``."""
+    ny, nu = len(elements), len(elements[0])
+    parts = [
+        (i, j, companion_realization(*el))
+        for i, row in enumerate(elements)
+        for j, el in enumerate(row)
+    ]
+    n = sum(p[2][0].shape[0] for p in parts)
+    a, b, c, d = np.zeros((n, n)), np.zeros((n, nu)), np.zeros((ny, n)), np.zeros((ny, nu))
+    pos = 0
+    for i, j, (ae, be, ce, de) in parts:
+        s = slice(pos, pos + ae.shape[0])
+        a[s, s], b[s, j], c[i, s], d[i, j] = ae, be[:, 0], ce[0], de[0, 0]
+        pos += ae.shape[0]
+    return a, b, c, d
+
+
+def add_input_delay(a, b, c, d, nd: int):
+    """Append a shift register of ``nd`` samples on every input of a discrete ``(a, b, c, d)``."""
+    n, nu = b.shape
+    if nd == 0:
+        return a, b, c, d
+    na = n + nd * nu
+    aa, ba, ca = np.zeros((na, na)), np.zeros((na, nu)), np.zeros((c.shape[0], na))
+    aa[:n, :n], aa[:n, na - nu :] = a, b
+    aa[n + nu :, n : na - nu] = np.eye((nd - 1) * nu)
+    ba[n : n + nu] = np.eye(nu)
+    ca[:, :n], ca[:, na - nu :] = c, d
+    return aa, ba, ca, np.zeros_like(d)

@@ -43,12 +43,17 @@ from sysdiag.faults import (
     parameter_schedule,
     parse_faults,
 )
-from sysdiag.noise import NoiseConfig, generate_noise
+from sysdiag.noise import (
+    NoiseConfig,
+    add_input_delay,
+    assemble_tf_grid,
+    generate_noise,
+    simulate_discrete_ss,
+)
 
 #: Tolerance on ``delay / ts`` being an integer, and relative tolerance on matching sample times.
 TS_TOL = 1e-9
 SDOF_OUTPUT_UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}
-_SDOF_DERIVATIVE = {"displacement": 0, "velocity": 1, "acceleration": 2}
 
 Coeffs = list[float]
 
@@ -251,40 +256,28 @@ class DiscreteSS:
         return control.ss(self.A, self.B, self.C, self.D, self.ts)
 
 
-@dataclass
-class SimulationResult:
-    """Simulated record; arrays are ``(N, channels)``, ``t = k * ts``."""
-
-    t: np.ndarray
-    y: np.ndarray
-    y_clean: np.ndarray
-    noise: np.ndarray
-    u_applied: np.ndarray
-    info: dict = field(default_factory=dict)
+def _io_sizes(plant) -> tuple[int, int]:
+    plant = parse_plant(plant)
+    if isinstance(plant, SdofPlant):
+        return 1, 1
+    if isinstance(plant, TransferFunctionPlant):
+        el = plant.elements()
+        return len(el[0]), len(el)
+    if isinstance(plant, StateSpacePlant):
+        _, b, c, _ = plant.matrices()
+        return b.shape[1], c.shape[0]
+    blocks = plant.blocks()
+    return len(blocks[0].B), len(blocks)
 
 
 def plant_n_inputs(plant) -> int:
-    """Number of inputs of a plant."""
-    plant = parse_plant(plant)
-    if isinstance(plant, SdofPlant):
-        return 1
-    if isinstance(plant, TransferFunctionPlant):
-        return len(plant.elements()[0])
-    if isinstance(plant, StateSpacePlant):
-        return plant.matrices()[1].shape[1]
-    return len(plant.blocks()[0].B)
+    """Number of inputs of a plant (model or dict)."""
+    return _io_sizes(plant)[0]
 
 
 def plant_n_outputs(plant) -> int:
-    """Number of outputs of a plant."""
-    plant = parse_plant(plant)
-    if isinstance(plant, SdofPlant):
-        return 1
-    if isinstance(plant, TransferFunctionPlant):
-        return len(plant.elements())
-    if isinstance(plant, StateSpacePlant):
-        return plant.matrices()[2].shape[0]
-    return len(plant.blocks())
+    """Number of outputs of a plant (model or dict)."""
+    return _io_sizes(plant)[1]
 
 
 def default_output_quantity(plant) -> str | None:
@@ -311,36 +304,6 @@ def sdof_matrices(m: float, c: float, k: float, output: str):
 def _zoh(a, b, c, d, ts) -> DiscreteSS:
     ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), ts, method="zoh")
     return DiscreteSS(ad, bd, cd, dd, ts)
-
-
-def _companion(num: np.ndarray, den: np.ndarray):
-    """Controllable canonical realisation of a proper SISO ``num/den`` (descending powers)."""
-    num, den = num / den[0], den / den[0]
-    n = den.size - 1
-    num = np.concatenate([np.zeros(n + 1 - num.size), num])
-    d = num[0]
-    if n == 0 or not np.any(num):
-        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[d]])
-    a = np.eye(n, k=-1)
-    a[0, :] = -den[1:]
-    b = np.zeros((n, 1))
-    b[0, 0] = 1.0
-    return a, b, (num[1:] - d * den[1:])[None, :], np.array([[d]])
-
-
-def _assemble(elements) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Block-diagonal MIMO state space from a ``[ny][nu]`` grid of SISO ``(num, den)``."""
-    ny, nu = len(elements), len(elements[0])
-    parts = [(i, j, _companion(nm, dn)) for i, row in enumerate(elements) for j, (nm, dn) in
-             enumerate(row)]  # fmt: skip
-    n = sum(p[2][0].shape[0] for p in parts)
-    a, b, c, d = np.zeros((n, n)), np.zeros((n, nu)), np.zeros((ny, n)), np.zeros((ny, nu))
-    pos = 0
-    for i, j, (ae, be, ce, de) in parts:
-        s = slice(pos, pos + ae.shape[0])
-        a[s, s], b[s, j], c[i, s], d[i, j] = ae, be[:, 0], ce[0], de[0, 0]
-        pos += ae.shape[0]
-    return a, b, c, d
 
 
 def _check_ts(plant_ts: float, ts: float) -> None:
@@ -375,29 +338,15 @@ def _discretize_undelayed(plant, ts: float) -> DiscreteSS:
                 size = max(num.size, den.size)  # q^-1 -> z: multiply both by z^(size-1)
                 row.append((np.pad(num, (0, size - num.size)), np.pad(den, (0, size - den.size))))
             grid.append(row)
-        return DiscreteSS(*_assemble(grid), ts)
+        return DiscreteSS(*assemble_tf_grid(grid), ts)
     if isinstance(plant, TransferFunctionPlant):
-        mats, plant_ts = _assemble(plant.elements()), plant.ts
+        mats, plant_ts = assemble_tf_grid(plant.elements()), plant.ts
     else:
         mats, plant_ts = plant.matrices(), plant.ts
     if plant_ts is None:
         return _zoh(*mats, ts)
     _check_ts(plant_ts, ts)
     return DiscreteSS(*mats, ts)
-
-
-def _with_input_delay(sys: DiscreteSS, nd: int) -> DiscreteSS:
-    """Append a shift register of ``nd`` samples on every input."""
-    n, nu = sys.B.shape
-    if nd == 0:
-        return sys
-    na = n + nd * nu
-    a, b, c = np.zeros((na, na)), np.zeros((na, nu)), np.zeros((sys.C.shape[0], na))
-    a[:n, :n], a[:n, na - nu :] = sys.A, sys.B
-    a[n + nu :, n : na - nu] = np.eye((nd - 1) * nu)
-    b[n : n + nu] = np.eye(nu)
-    c[:, :n], c[:, na - nu :] = sys.C, sys.D
-    return DiscreteSS(a, b, c, np.zeros_like(sys.D), sys.ts)
 
 
 def discretize(plant, ts: float) -> DiscreteSS:
@@ -427,74 +376,18 @@ def discretize(plant, ts: float) -> DiscreteSS:
     _check_positive_ts(ts)
     sys = _discretize_undelayed(plant, ts)
     if isinstance(plant, TransferFunctionPlant):
-        sys = _with_input_delay(sys, _delay_samples(plant, ts))
+        mats = add_input_delay(sys.A, sys.B, sys.C, sys.D, _delay_samples(plant, ts))
+        sys = DiscreteSS(*mats, ts)
     return sys
 
 
 def _check_positive_ts(ts: float) -> None:
-    if not (isinstance(ts, int | float) and math.isfinite(ts) and ts > 0):
-        raise ConfigError(f"sample time ts = {ts} must be a positive number of seconds")
-
-
-def simulate_discrete_ss(a, b, c, d, u: np.ndarray, x0=None, block: int = 64):
-    """Response of ``x[k+1] = a x + b u[k]``, ``y[k] = c x[k] + d u[k]`` from state `x0`.
-
-    The record is cut in blocks of `block` samples: block start states follow a short
-    recursion with ``a^block`` and the outputs inside all blocks are computed at once from
-    Markov parameters, which is exact and vectorised.
-
-    Parameters
-    ----------
-    a, b, c, d : ndarray
-        Discrete state-space matrices.
-    u : ndarray, shape (N, nu)
-        Input.
-    x0 : ndarray, shape (n,), optional
-        Initial state (zeros by default).
-    block : int, optional
-        Block length.
-
-    Returns
-    -------
-    y : ndarray, shape (N, ny)
-        Output.
-    x_end : ndarray, shape (n,)
-        State at sample N (after the last input).
-    """
-    n_samp, nu = u.shape
-    n, ny = a.shape[0], c.shape[0]
-    x0 = np.zeros(n) if x0 is None else np.asarray(x0, float)
-    if n == 0 or n_samp == 0:
-        return u @ d.T, x0.copy()
-    L = max(1, min(block, n_samp))
-    nb = -(-n_samp // L)
-    up = np.zeros((nb * L, nu))
-    up[:n_samp] = u
-    obs, ctrl, markov = np.empty((L, ny, n)), np.empty((L, n, nu)), np.empty((L, ny, nu))
-    ca, ab = c.copy(), b.copy()
-    markov[0] = d
-    for i in range(L):
-        obs[i], ctrl[L - 1 - i] = ca, ab  # obs[i] = c a^i, ctrl[j] = a^(L-1-j) b
-        if i + 1 < L:
-            markov[i + 1] = ca @ b
-        ca, ab = ca @ a, a @ ab
-    a_l = np.linalg.matrix_power(a, L)
-    ub = up.reshape(nb, L * nu)
-    w = ub @ ctrl.transpose(1, 0, 2).reshape(n, L * nu).T
-    xs = np.empty((nb + 1, n))
-    xs[0] = x0
-    for k in range(nb):
-        xs[k + 1] = a_l @ xs[k] + w[k]
-    toep = np.zeros((L, ny, L, nu))
-    for i in range(L):
-        toep[i, :, : i + 1, :] = markov[i::-1].transpose(1, 0, 2)
-    y = np.einsum("ipn,bn->bip", obs, xs[:nb]).reshape(nb, L * ny)
-    y += ub @ toep.reshape(L * ny, L * nu).T
-    k_last = n_samp // L
-    x = xs[k_last]
-    for k in range(k_last * L, n_samp):
-        x = a @ x + b @ u[k]
-    return y.reshape(nb * L, ny)[:n_samp], x
+    try:
+        ok = math.isfinite(float(ts)) and float(ts) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ConfigError(f"sample time ts = {ts!r} must be a positive number of seconds")
 
 
 def _simulate_polynomial(plant: PolynomialPlant, u: np.ndarray) -> np.ndarray:
@@ -507,29 +400,65 @@ def _simulate_polynomial(plant: PolynomialPlant, u: np.ndarray) -> np.ndarray:
     return y
 
 
-def _simulate_sdof(plant: SdofPlant, u: np.ndarray, ts: float, faults: list) -> np.ndarray:
-    schedule = parameter_schedule(faults, ts, u.shape[0])
-    y = np.empty((u.shape[0], 1))
-    x = np.zeros(2)
-    for idx, (k0, fac) in enumerate(schedule):
-        k1 = schedule[idx + 1][0] if idx + 1 < len(schedule) else u.shape[0]
-        m, k, c = plant.m * fac["mass"], plant.k * fac["stiffness"], plant.c * fac["damping"]
-        sys = _zoh(*sdof_matrices(m, c, k, plant.output), ts)
-        y[k0:k1], x = simulate_discrete_ss(sys.A, sys.B, sys.C, sys.D, u[k0:k1], x)
-    return y
+def simulate_clean(plant, u: np.ndarray, ts: float, schedule=None) -> np.ndarray:
+    """Noise-free response from rest of a plant to the applied input `u`.
 
+    Parameters
+    ----------
+    plant : PlantConfig or dict
+        Plant configuration.
+    u : ndarray, shape (N, nu)
+        Applied input.
+    ts : float
+        Sample time in seconds.
+    schedule : list of (int, dict), optional
+        SDOF only: ``(start_sample, {"mass": f, "stiffness": f, "damping": f})`` segments (from
+        :func:`sysdiag.faults.parameter_schedule`); each segment uses the nominal parameters
+        times the factors, and the physical state ``[x, v]`` carries over between segments.
 
-def _deterministic(plant, u: np.ndarray, ts: float, faults: list) -> np.ndarray:
-    if isinstance(plant, SdofPlant):
-        return _simulate_sdof(plant, u, ts, faults)
+    Returns
+    -------
+    ndarray, shape (N, ny)
+        Output; polynomial plants are filtered with ``scipy.signal.lfilter``, the others
+        propagated in discrete state space (:func:`simulate_discrete_ss`).
+    """
+    plant = parse_plant(plant)
+    _check_positive_ts(ts)
     if isinstance(plant, PolynomialPlant):
         _check_ts(plant.ts, ts)
         return _simulate_polynomial(plant, u)
+    if isinstance(plant, SdofPlant):
+        schedule = schedule or [(0, {})]
+        y, x = np.empty((u.shape[0], 1)), np.zeros(2)
+        for idx, (k0, fac) in enumerate(schedule):
+            k1 = schedule[idx + 1][0] if idx + 1 < len(schedule) else u.shape[0]
+            m, k = plant.m * fac.get("mass", 1.0), plant.k * fac.get("stiffness", 1.0)
+            c = plant.c * fac.get("damping", 1.0)
+            sys = _zoh(*sdof_matrices(m, c, k, plant.output), ts)
+            # run each segment to the end of the record, so that the samples before a switch
+            # are bit-for-bit those of the unswitched model
+            y_seg, x = simulate_discrete_ss(sys.A, sys.B, sys.C, sys.D, u[k0:], x, state_at=k1 - k0)
+            y[k0:k1] = y_seg[: k1 - k0]
+        return y
+    if schedule is not None and len(schedule) > 1:
+        raise ConfigError("parameter-step faults need an 'sdof' plant")
     sys = _discretize_undelayed(plant, ts)
     if isinstance(plant, TransferFunctionPlant):
         nd = _delay_samples(plant, ts)
         u = np.concatenate([np.zeros((min(nd, u.shape[0]), u.shape[1])), u])[: u.shape[0]]
     return simulate_discrete_ss(sys.A, sys.B, sys.C, sys.D, u)[0]
+
+
+@dataclass
+class SimulationResult:
+    """A simulated record; arrays are ``(N, channels)`` and ``t = k * ts``."""
+
+    t: np.ndarray
+    y: np.ndarray
+    y_clean: np.ndarray
+    noise: np.ndarray
+    u_applied: np.ndarray
+    info: dict = field(default_factory=dict)
 
 
 def simulate(
@@ -540,37 +469,38 @@ def simulate(
     faults: list | None = None,
     seed: int = 0,
 ) -> SimulationResult:
-    """Simulate a plant from rest with optional measurement noise and faults.
+    """Simulate a plant from rest, with optional measurement noise and faults.
 
     Parameters
     ----------
     plant : PlantConfig or dict
-        Plant configuration.
-    u : ndarray, shape (N, nu) or (N,) for one input
+        Plant configuration (see :mod:`sysdiag.plants`).
+    u : ndarray, shape (N, nu), or (N,) for a single input
         Commanded input, held constant over each sample interval.
     ts : float
         Sample time in seconds (must equal a discrete plant's own ``ts``).
     noise : NoiseConfig or dict, optional
         Additive output noise (see :mod:`sysdiag.noise`).
     faults : list of fault models or dicts, optional
-        Faults (see :mod:`sysdiag.faults`); parameter steps need an SDOF plant.
+        Faults; parameter steps need an SDOF plant.
     seed : int, optional
-        Noise seed when ``noise.seed`` is not given.
+        Noise seed used when ``noise.seed`` is not given.
 
     Returns
     -------
     SimulationResult
-        ``y = sensor_faults(y_clean + noise)``; ``y_clean`` is the noise-free output of the
-        plant (with actuator and parameter faults) driven by ``u_applied``. ``info`` holds
-        ``n_samples``, ``ts``, ``noise`` (see :func:`sysdiag.noise.generate_noise`) and
-        ``faults`` (one record per fault: kind, channels, start_sample, active_samples).
+        ``u_applied = actuator_faults(u)``; ``y_clean`` is the noise-free plant output (with
+        parameter steps) driven by ``u_applied``; ``y = sensor_faults(y_clean + noise)``.
+        ``info`` holds ``n_samples``, ``ts``, ``noise`` (see
+        :func:`sysdiag.noise.generate_noise`) and ``faults``: one record per fault (parameter,
+        then actuator, then sensor faults) with kind, channels, start_sample, active_samples.
 
     Raises
     ------
     ConfigError
         Inconsistent plant, sample time, noise or fault settings.
     InputDataError
-        `u` of the wrong shape or not finite.
+        `u` of the wrong shape or not finite, or ``snr_db`` with a constant clean output.
     """
     plant = parse_plant(plant)
     _check_positive_ts(ts)
@@ -582,11 +512,9 @@ def simulate(
     if u.ndim == 1 and nu == 1:
         u = u[:, None]
     if u.ndim != 2 or u.shape[1] != nu or u.shape[0] == 0:
-        raise InputDataError(
-            f"input has shape {u.shape}, the plant needs (N, {nu}) with N >= 1 samples"
-        )
+        raise InputDataError(f"input has shape {u.shape}; the plant needs (N >= 1, {nu})")
     if not np.all(np.isfinite(u)):
-        raise InputDataError("input contains NaN or infinite values")
+        raise InputDataError("the input contains NaN or infinite values")
     if not isinstance(plant, SdofPlant) and any(f.kind in PARAMETER_KINDS for f in faults):
         raise ConfigError(
             "mass/stiffness/damping faults need an 'sdof' plant",
@@ -594,7 +522,8 @@ def simulate(
         )
     n = u.shape[0]
     u_applied, act_records = apply_actuator_faults(u, faults, ts)
-    y_clean = _deterministic(plant, u_applied, ts, faults)
+    schedule = parameter_schedule(faults, ts, n) if isinstance(plant, SdofPlant) else None
+    y_clean = simulate_clean(plant, u_applied, ts, schedule)
     model_filters = None
     if isinstance(plant, PolynomialPlant):
         model_filters = [(b.C, np.convolve(b.A, b.D)) for b in plant.blocks()]

@@ -123,7 +123,9 @@ def summarize(
     covering at least ``P + m - 1`` samples gives ``min(P, m)`` exactly, white noise gives
     ``m``. A step *inside* the record is not rank 1 over a finite record (its transition
     makes the lagged columns independent), so it scores ``m``; raise ``pe_rtol`` to about
-    ``m / N`` to ask for asymptotic (statistically significant) rank instead.
+    ``m / N`` to ask for asymptotic (statistically significant) rank instead. A signal
+    band-limited to B Hz far below Nyquist scores about ``2 B m ts`` plus a few, whatever its
+    number of tones: the other eigenvalues of its covariance are numerically zero.
     """
     u = np.asarray(u, dtype=float)
     if u.ndim != 1 or u.size == 0:

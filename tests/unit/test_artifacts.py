@@ -154,7 +154,9 @@ def test_chunked_reader_yields_bounded_chunks(tmp_path):
     assert sizes == [3000, 3000, 3000, 1000]
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(blob=st.binary(max_size=4096), suffix=st.sampled_from([".h5", ".csv"]))
 def test_random_bytes_raise_only_sysdiag_errors(tmp_path, blob, suffix):
     path = tmp_path / f"fuzz{suffix}"
@@ -165,11 +167,16 @@ def test_random_bytes_raise_only_sysdiag_errors(tmp_path, blob, suffix):
         pass
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(
     rows=st.lists(
-        st.lists(st.one_of(st.floats(allow_nan=True), st.text(max_size=5), st.just("")),
-                 min_size=1, max_size=4),
+        st.lists(
+            st.one_of(st.floats(allow_nan=True), st.text(max_size=5), st.just("")),
+            min_size=1,
+            max_size=4,
+        ),
         max_size=20,
     ),
     keep_header=st.booleans(),
@@ -178,8 +185,9 @@ def test_random_csv_bodies_raise_only_sysdiag_errors(tmp_path, rows, keep_header
     path = tmp_path / "fuzz.csv"
     write_dataset(path, _data(3), make_envelope("dataset"))
     header = path.read_text().split("\n")
-    head = [h for h in header if h.startswith("#")] + (["time_s,force_N,accel_m_s2,disp_m"]
-                                                       if keep_header else [])
+    head = [h for h in header if h.startswith("#")] + (
+        ["time_s,force_N,accel_m_s2,disp_m"] if keep_header else []
+    )
     body = [",".join(str(c) for c in r) for r in rows]
     path.write_text("\n".join(head + body) + "\n")
     try:

@@ -149,7 +149,9 @@ def _generate(cfg: SysdiagConfig, acq: AcquireConfig) -> IOData:
     sim = simulate(acq.plant, u, ts, noise=acq.noise, faults=list(acq.faults), seed=acq.seed)
     outputs = _channels(cfg.system.outputs, "output", sim.y.shape[1], _default_outputs(acq))
     meta["simulation"] = _jsonable_info(sim.info)
-    return IOData(sim.u_applied if acq.faults else u, sim.y, ts, inputs, outputs, 0.0, meta)
+    # The dataset records the commanded input: an actuator fault acts between it and the plant,
+    # which is what makes the fault observable.
+    return IOData(u, sim.y, ts, inputs, outputs, 0.0, meta)
 
 
 def _n_inputs(acq: AcquireConfig) -> int:

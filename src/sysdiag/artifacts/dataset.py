@@ -103,10 +103,20 @@ class DatasetWriter:
                 "time", (0,), maxshape=(None,), chunks=(self._chunk,), dtype="f8", **opts
             )
             self._u = self._h5.create_dataset(
-                "u", (0, nu), maxshape=(None, nu), chunks=(self._chunk, max(nu, 1)), dtype="f8", **opts
+                "u",
+                (0, nu),
+                maxshape=(None, nu),
+                chunks=(self._chunk, max(nu, 1)),
+                dtype="f8",
+                **opts,
             )
             self._y = self._h5.create_dataset(
-                "y", (0, ny), maxshape=(None, ny), chunks=(self._chunk, max(ny, 1)), dtype="f8", **opts
+                "y",
+                (0, ny),
+                maxshape=(None, ny),
+                chunks=(self._chunk, max(ny, 1)),
+                dtype="f8",
+                **opts,
             )
         else:
             self._fh = open(self._tmp, "w", encoding="utf-8", newline="\n")
@@ -246,8 +256,7 @@ class DatasetReader:
             raise
         except Exception as exc:  # h5py raises OSError/KeyError/ValueError on broken files
             raise InputDataError(
-                f"{self.path}: not a readable HDF5 dataset (truncated or corrupt: "
-                f"{_short(exc)})"
+                f"{self.path}: not a readable HDF5 dataset (truncated or corrupt: {_short(exc)})"
             ) from exc
         self._set_channels(channels)
         self.format = "hdf5"
@@ -337,8 +346,10 @@ class DatasetReader:
             for block in reader:
                 arr = block.to_numpy(dtype=float)
                 if arr.shape[1] != 1 + nu + ny:
-                    raise InputDataError(f"{self.path}: rows after data row {row} have "
-                                         f"{arr.shape[1]} columns, expected {1 + nu + ny}")
+                    raise InputDataError(
+                        f"{self.path}: rows after data row {row} have "
+                        f"{arr.shape[1]} columns, expected {1 + nu + ny}"
+                    )
                 row += arr.shape[0]
                 yield arr[:, 0], arr[:, 1 : 1 + nu], arr[:, 1 + nu : 1 + nu + ny]
         except ValueError as exc:

@@ -48,6 +48,4 @@ def dumps(obj: Any) -> str:
 
 def dumps_compact(obj: Any) -> str:
     """Deterministic single-line JSON (for headers and HDF5 attributes)."""
-    return json.dumps(
-        to_jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False
-    )
+    return json.dumps(to_jsonable(obj), sort_keys=True, separators=(",", ":"), allow_nan=False)

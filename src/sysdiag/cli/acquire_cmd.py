@@ -10,40 +10,89 @@ from sysdiag.cli.options import Output, config_options, output_options
 @click.command("acquire")
 @config_options
 @click.option(
-    "-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False),
+    "-o",
+    "--out",
+    "out_path",
+    required=True,
+    type=click.Path(dir_okay=False),
     help="Dataset to write (.h5/.hdf5 or .csv).",
 )
 @click.option("--experiment", "-e", help="Use the named entry of acquire.experiments.")
-@click.option("--from", "from_path", type=click.Path(dir_okay=False),
-              help="Import a recording (CSV, HDF5, MAT, TDMS, LVM).")
-@click.option("--input", "input_cols", multiple=True, metavar="NAME",
-              help="Input column/dataset/variable/channel of the imported file (repeatable).")
-@click.option("--output", "output_cols", multiple=True, metavar="NAME",
-              help="Output column/dataset/variable/channel of the imported file (repeatable).")
+@click.option(
+    "--from",
+    "from_path",
+    type=click.Path(dir_okay=False),
+    help="Import a recording (CSV, HDF5, MAT, TDMS, LVM).",
+)
+@click.option(
+    "--input",
+    "input_cols",
+    multiple=True,
+    metavar="NAME",
+    help="Input column/dataset/variable/channel of the imported file (repeatable).",
+)
+@click.option(
+    "--output",
+    "output_cols",
+    multiple=True,
+    metavar="NAME",
+    help="Output column/dataset/variable/channel of the imported file (repeatable).",
+)
 @click.option("--time", "time_col", metavar="NAME", help="Time column of the imported file.")
 @click.option("--ts", type=float, help="Sample time in s (import, or the system's).")
-@click.option("--format", "file_format",
-              type=click.Choice(["auto", "csv", "hdf5", "mat", "tdms", "lvm"]),
-              help="Format of the imported file (default: from its suffix).")
-@click.option("--serial", "serial_port", metavar="PORT",
-              help="Stream lines 't,u,y' from a serial port.")
+@click.option(
+    "--format",
+    "file_format",
+    type=click.Choice(["auto", "csv", "hdf5", "mat", "tdms", "lvm"]),
+    help="Format of the imported file (default: from its suffix).",
+)
+@click.option(
+    "--serial", "serial_port", metavar="PORT", help="Stream lines 't,u,y' from a serial port."
+)
 @click.option("--baud", type=int, help="Serial baud rate.")
 @click.option("--samples", type=int, help="Serial: number of samples to record.")
-@click.option("--signal", "signal_type", metavar="TYPE",
-              help="Generate only an excitation of this type (prbs, multisine, chirp, ...).")
+@click.option(
+    "--signal",
+    "signal_type",
+    metavar="TYPE",
+    help="Generate only an excitation of this type (prbs, multisine, chirp, ...).",
+)
 @click.option("--duration", type=float, help="Duration in s (signal, simulation, serial).")
 @click.option("--seed", type=int, help="Random seed.")
 @click.option("--interpolate-nan", is_flag=True, help="Repair NaN samples by interpolation.")
 @click.option("--remove-mean", is_flag=True, help="Remove each channel's mean.")
 @click.option("--detrend", is_flag=True, help="Remove each channel's linear trend.")
 @click.option("--decimate", type=int, help="Decimate by this factor (anti-alias filtered).")
-@click.option("--resample", "resample_ts", type=float,
-              help="Resample to this uniform sample time (anti-alias filtered).")
+@click.option(
+    "--resample",
+    "resample_ts",
+    type=float,
+    help="Resample to this uniform sample time (anti-alias filtered).",
+)
 @output_options
 def acquire(
-    config_path, overrides, out_path, experiment, from_path, input_cols, output_cols, time_col,
-    ts, file_format, serial_port, baud, samples, signal_type, duration, seed, interpolate_nan,
-    remove_mean, detrend, decimate, resample_ts, out: Output,
+    config_path,
+    overrides,
+    out_path,
+    experiment,
+    from_path,
+    input_cols,
+    output_cols,
+    time_col,
+    ts,
+    file_format,
+    serial_port,
+    baud,
+    samples,
+    signal_type,
+    duration,
+    seed,
+    interpolate_nan,
+    remove_mean,
+    detrend,
+    decimate,
+    resample_ts,
+    out: Output,
 ):
     """Produce a dataset: generate an excitation, simulate a plant, or import a recording.
 
@@ -67,8 +116,23 @@ def acquire(
     from sysdiag.config import load_config
 
     flags = _flag_overrides(
-        from_path, input_cols, output_cols, time_col, ts, file_format, serial_port, baud, samples,
-        signal_type, duration, seed, interpolate_nan, remove_mean, detrend, decimate, resample_ts,
+        from_path,
+        input_cols,
+        output_cols,
+        time_col,
+        ts,
+        file_format,
+        serial_port,
+        baud,
+        samples,
+        signal_type,
+        duration,
+        seed,
+        interpolate_nan,
+        remove_mean,
+        detrend,
+        decimate,
+        resample_ts,
     )
     cfg = load_config(config_path, [*overrides, *flags])
     with out.progress("acquire", None) as bar:
@@ -80,8 +144,23 @@ def acquire(
 
 
 def _flag_overrides(
-    from_path, input_cols, output_cols, time_col, ts, file_format, serial_port, baud, samples,
-    signal_type, duration, seed, interpolate_nan, remove_mean, detrend, decimate, resample_ts,
+    from_path,
+    input_cols,
+    output_cols,
+    time_col,
+    ts,
+    file_format,
+    serial_port,
+    baud,
+    samples,
+    signal_type,
+    duration,
+    seed,
+    interpolate_nan,
+    remove_mean,
+    detrend,
+    decimate,
+    resample_ts,
 ) -> list[str]:
     """Turn explicit flags into ``--set`` items, applied after the config and its overrides."""
     import json
@@ -155,12 +234,15 @@ def _summary_table(result):
         for ch, s in zip(result.inputs, signals, strict=False):
             band = s.get("band_hz") or [float("nan"), float("nan")]
             table.add_row(
-                ch.column, str(s.get("type", "")), f"{band[0]:.4g} - {band[1]:.4g}",
-                f"{s.get('crest_factor', float('nan')):.3f}", f"{s.get('rms', float('nan')):.4g}",
+                ch.column,
+                str(s.get("type", "")),
+                f"{band[0]:.4g} - {band[1]:.4g}",
+                f"{s.get('crest_factor', float('nan')):.3f}",
+                f"{s.get('rms', float('nan')):.4g}",
                 str(s.get("pe_order", "")),
             )
         sim = result.summary.get("simulation") or {}
-        snr = sim.get("snr_db")
+        snr = (sim.get("noise") or {}).get("snr_db")
         if snr is not None:
             table.caption = f"realised SNR (dB): {snr}"
     elif quality:
@@ -170,7 +252,9 @@ def _summary_table(result):
         table.add_column("rms", justify="right")
         for name, st in (quality.get("channels") or {}).items():
             table.add_row(
-                name, f"{st.get('min', float('nan')):.4g}", f"{st.get('max', float('nan')):.4g}",
+                name,
+                f"{st.get('min', float('nan')):.4g}",
+                f"{st.get('max', float('nan')):.4g}",
                 f"{st.get('rms', float('nan')):.4g}",
             )
         notes = [*quality.get("warnings", []), *quality.get("repairs", [])]

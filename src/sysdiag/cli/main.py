@@ -65,8 +65,9 @@ def run(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_requested(argv)
     try:
-        cli.main(args=[a for a in argv if a != "--debug"], prog_name="sysdiag",
-                 standalone_mode=False)
+        cli.main(
+            args=[a for a in argv if a != "--debug"], prog_name="sysdiag", standalone_mode=False
+        )
         return EXIT_OK
     except SysdiagError as exc:
         if debug:

@@ -55,9 +55,8 @@ class Progress:
 
     def __enter__(self):
         if self.enabled:
-            from rich.progress import Progress as RichProgress
-
             from rich.console import Console
+            from rich.progress import Progress as RichProgress
 
             self._bar = RichProgress(console=Console(file=sys.stderr), transient=True)
             self._bar.__enter__()
