@@ -166,17 +166,30 @@ def apply_overrides(raw: dict, overrides: list[str] | None) -> dict:
 
 
 def set_dotted(raw: dict, dotted: str, value: Any) -> None:
-    """Set ``raw['a']['b'] = value`` for ``dotted == 'a.b'``, creating mappings on the way."""
+    """Set ``raw['a']['b'] = value`` for ``dotted == 'a.b'``, creating mappings on the way.
+
+    A numeric part indexes a list (``acquire.excitation.0.amplitude``).
+    """
     parts = dotted.split(".")
-    node = raw
-    for i, part in enumerate(parts[:-1]):
-        nxt = node.get(part)
+    node: Any = raw
+    for i, part in enumerate(parts):
+        here = ".".join(parts[: i + 1])
+        last = i == len(parts) - 1
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ConfigError(f"--set {dotted}: '{here}' is not an index of the list")
+            key: Any = int(part)
+        elif isinstance(node, dict):
+            key = part
+        else:
+            raise ConfigError(f"--set {dotted}: '{'.'.join(parts[:i])}' is not a section")
+        if last:
+            node[key] = value
+            return
+        nxt = node[key] if isinstance(node, list) else node.get(key)
         if nxt is None:
-            nxt = node[part] = {}
-        if not isinstance(nxt, dict):
-            raise ConfigError(f"--set {dotted}: '{'.'.join(parts[: i + 1])}' is not a section")
+            nxt = node[key] = {}
         node = nxt
-    node[parts[-1]] = value
 
 
 def load_config(

@@ -99,3 +99,11 @@ def test_experiment_overlay(configs_dir):
 def test_json_schema_lists_sections():
     schema = config_json_schema()
     assert {"schema_version", "system", "acquire"} <= set(schema["properties"])
+
+
+def test_set_indexes_lists(tmp_path):
+    p = _write(tmp_path, "system: {ts: 0.01}\nacquire:\n  excitation: [{type: prbs}]\n")
+    cfg = load_config(p, ["acquire.excitation.0.amplitude=2.5"])
+    assert cfg.acquire.excitation[0].amplitude == 2.5
+    with pytest.raises(ConfigError, match="not an index of the list"):
+        load_config(p, ["acquire.excitation.3.amplitude=1"])

@@ -21,7 +21,7 @@ from sysdiag.config_base import StrictModel
 from sysdiag.data import QUANTITIES, Channel, column_name
 from sysdiag.errors import ConfigError, InputDataError, SysdiagError
 
-FORMATS = ("csv", "hdf5", "mat", "tdms", "lvm")
+FORMATS = ("csv", "hdf5", "mat", "tdms", "lvm", "npy")
 SUFFIXES = {
     ".csv": "csv",
     ".txt": "csv",
@@ -31,16 +31,34 @@ SUFFIXES = {
     ".mat": "mat",
     ".tdms": "tdms",
     ".lvm": "lvm",
+    ".npy": "npy",
 }
 
 
 class ImportConfig(StrictModel):
-    """Where and how to read a measured recording (``acquire.import``)."""
+    """Where and how to read a measured recording (``acquire.import``).
+
+    Attributes
+    ----------
+    header : bool or None
+        Whether a text file starts with a row of column names; ``None`` (default) detects it:
+        when the first non-comment row parses entirely as numbers there is no header. Columns
+        of a headerless file are selected by 0-based index and named ``col0``, ``col1`` ...
+    columns : list of str or None
+        Names for the columns of a headerless text file or the signals of a ``.npy`` array
+        (then usable as selectors and channel names).
+    time_scale : float
+        Seconds per unit of the time column (e.g. 1e-3 for ms, the sample time for a sample
+        counter); multiplies the time stamps read from the file.
+    """
 
     path: str
-    format: Literal["auto", "csv", "hdf5", "mat", "tdms", "lvm"] = "auto"
+    format: Literal["auto", "csv", "hdf5", "mat", "tdms", "lvm", "npy"] = "auto"
     time: str | int | None = None
     ts: float | None = Field(default=None, gt=0, allow_inf_nan=False)
+    header: bool | None = None
+    columns: list[str] | None = None
+    time_scale: float = Field(default=1.0, gt=0, allow_inf_nan=False)
     inputs: list[str | int] = Field(default_factory=list)
     outputs: list[str | int] = Field(default_factory=list)
     units: dict[str, str] = Field(default_factory=dict)
@@ -231,7 +249,7 @@ def detect_format(path: str, fmt: str = "auto") -> str:
     if suffix not in SUFFIXES:
         raise InputDataError(
             f"{path}: unknown file type '{suffix}' (known: {', '.join(SUFFIXES)})",
-            hint="set the format: csv, hdf5, mat, tdms or lvm",
+            hint="set the format: csv, hdf5, mat, tdms, lvm or npy",
         )
     return SUFFIXES[suffix]
 
@@ -285,12 +303,14 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
         _channel(sel, lab, "input" if i < nu else "output", cfg, plan.units, channels)
         for i, (sel, lab) in enumerate(zip(sels, plan.labels, strict=True))
     ]
-    t0, blocks = plan.t0, plan.blocks
+    t0, blocks, scale = plan.t0, plan.blocks, cfg.time_scale
 
     def reader(size: int) -> Iterator[Chunk]:
         for row0, t, data in blocks(size):
             if t is None:
                 t = t0 + ts * np.arange(row0, row0 + data.shape[0], dtype=float)
+            elif scale != 1.0:
+                t = np.asarray(t, dtype=float) * scale
             yield Chunk(np.asarray(t, dtype=float), data[:, :nu], data[:, nu:])
 
     meta = {
@@ -298,6 +318,7 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
         "file": label,
         "columns": list(plan.labels),
         "time_column": plan.time_label,
+        **plan.meta,
     }
     return Source(label, chans[:nu], chans[nu:], ts, plan.n, reader, cfg.chunk_size, meta)
 
@@ -319,6 +340,10 @@ def _reader(fmt: str):
         from sysdiag.acquire.formats_hdf5 import open_mat
 
         return open_mat
+    if fmt == "npy":
+        from sysdiag.acquire.formats_npy import open_npy
+
+        return open_npy
     from sysdiag.acquire.formats_tdms import open_tdms
 
     return open_tdms

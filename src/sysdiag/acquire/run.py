@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sysdiag.artifacts.dataset import DatasetWriter, write_dataset
+from sysdiag.artifacts.atomic import check_output_path
+from sysdiag.artifacts.dataset import DatasetWriter, dataset_format, write_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.config import AcquireConfig, SysdiagConfig, dump_section
 from sysdiag.data import Channel, IOData
@@ -77,6 +78,8 @@ def run_acquire(
     -------
     AcquireResult
     """
+    check_output_path(output)
+    dataset_format(output)
     acq = cfg.acquire.for_experiment(experiment)
     section = {"system": dump_section(cfg.system), "acquire": dump_section(acq)}
     if experiment:

@@ -134,7 +134,10 @@ def acquire(
         decimate,
         resample_ts,
     )
-    cfg = load_config(config_path, [*overrides, *flags])
+    # --signal replaces the excitation section, so it goes first and --set can refine it.
+    first = [f for f in flags if f.startswith(("acquire.source=", "acquire.excitation="))]
+    rest = [f for f in flags if f not in first]
+    cfg = load_config(config_path, [*first, *overrides, *rest])
     with out.progress("acquire", None) as bar:
         result = run_acquire(cfg, out_path, experiment, config_path, progress=bar.update)
     if out.json:
