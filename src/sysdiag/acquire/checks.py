@@ -29,7 +29,8 @@ from sysdiag.config_base import StrictModel
 from sysdiag.errors import InputDataError
 
 _MEDIAN_STEPS = 65536
-_TWO_LEVEL = 0.99  # a channel with more of its samples at the rails is a binary/step signal
+_TWO_LEVEL = 0.99  # a channel with more of its samples at its max or min is binary (PRBS, steps)
+_BASELINE = 0.05  # a flat level this close to the mean (fraction of the range) is a rest level
 _TS_MISMATCH = 0.02  # relative difference of median step and given ts tolerated when resampling
 
 
@@ -82,12 +83,16 @@ class QualityReport:
 
 
 class _Rails:
-    """Flat runs at the running max/min of one channel, tracked across blocks."""
+    """Flat runs at the running max (side 0) and min (side 1) of one channel, across blocks.
+
+    Per side: ``level``, samples in runs of at least ``run`` equal samples at it (``flat``),
+    the number of such runs (``runs``) and all samples exactly at it (``at``).
+    """
 
     def __init__(self, run: int):
         self.run = run
-        self.hi, self.lo = -np.inf, np.inf
-        self.hi_n = self.lo_n = self.hi_runs = self.lo_runs = 0
+        self.level = np.array([-np.inf, np.inf])
+        self.flat, self.runs, self.at = (np.zeros(2, dtype=np.int64) for _ in range(3))
         self.cv, self.cl = np.nan, 0
 
     def feed(self, v: np.ndarray) -> None:
@@ -114,24 +119,31 @@ class _Rails:
         vals, lens = vals[ok], lens[ok]
         if not len(vals):
             return
-        m = vals.max()
-        if m > self.hi:
-            self.hi, self.hi_n, self.hi_runs = m, 0, 0
-        sel = (vals == self.hi) & (lens >= self.run)
-        self.hi_n += int(lens[sel].sum())
-        self.hi_runs += int(sel.sum())
-        m = vals.min()
-        if m < self.lo:
-            self.lo, self.lo_n, self.lo_runs = m, 0, 0
-        sel = (vals == self.lo) & (lens >= self.run)
-        self.lo_n += int(lens[sel].sum())
-        self.lo_runs += int(sel.sum())
+        for side, m in enumerate((vals.max(), vals.min())):
+            if (m > self.level[0]) if side == 0 else (m < self.level[1]):
+                self.level[side] = m
+                self.flat[side] = self.runs[side] = self.at[side] = 0
+            at = vals == self.level[side]
+            sel = at & (lens >= self.run)
+            self.flat[side] += int(lens[sel].sum())
+            self.runs[side] += int(sel.sum())
+            self.at[side] += int(lens[at].sum())
 
-    def clipped(self) -> tuple[int, int]:
-        """Samples in flat runs at the rails, and the number of such runs."""
-        if self.hi == self.lo:
-            return self.hi_n, self.hi_runs
-        return self.hi_n + self.lo_n, self.hi_runs + self.lo_runs
+    def clipped(self, mean: float) -> tuple[int, int, int]:
+        """Samples in flat runs at the rails, the number of runs, and all samples at the rails.
+
+        A level within ``_BASELINE`` of the range from the mean is the signal's rest level
+        (the zero between the hits of an impact hammer), not a rail, and is not counted in the
+        first two; a constant channel has a single level.
+        """
+        sides = [0] if self.level[0] == self.level[1] else [0, 1]
+        span = self.level[0] - self.level[1]
+        rails = [i for i in sides if not abs(self.level[i] - mean) <= _BASELINE * span]
+        return (
+            int(self.flat[rails].sum()),
+            int(self.runs[rails].sum()),
+            int(self.at[sides].sum()),
+        )
 
 
 class _Inspector:
@@ -268,7 +280,7 @@ class _Inspector:
             raise self.err(f"column '{lab}' has no finite value (all {self.n} samples are NaN)")
         rail = self.rails[j]
         rail.finish()
-        samples, runs = rail.clipped()
+        samples, runs, at_levels = rail.clipped(float(self.s1[j] / nf))
         frac = samples / nf
         stats = ChannelStats(
             float(self.lo[j]),
@@ -283,7 +295,7 @@ class _Inspector:
             stats.clipped_fraction = 0.0
             msg = f"column '{lab}' is constant ({stats.max:.6g} in all {nf} finite samples)"
             self._policy(self.checks.constant, msg, report, "check the wiring and the gain")
-        elif runs >= 2 and frac <= _TWO_LEVEL:
+        elif runs >= 2 and at_levels / nf <= _TWO_LEVEL:
             msg = (
                 f"column '{lab}' looks clipped: {100 * frac:.1f} % of its samples sit in {runs} "
                 f"flat runs (>= {self.checks.clipping_run} samples) at its max {stats.max:.6g} "
@@ -292,7 +304,7 @@ class _Inspector:
             hint = "lower the excitation or the sensor range, or set checks clipping: warn"
             self._policy(self.checks.clipping, msg, report, hint)
         else:
-            stats.clipped_fraction = 0.0 if runs < 2 or frac > _TWO_LEVEL else frac
+            stats.clipped_fraction = 0.0
         return stats
 
     def _policy(self, mode: str, msg: str, report: QualityReport, hint: str) -> None:

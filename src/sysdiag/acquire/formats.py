@@ -46,6 +46,7 @@ class Plan:
     n: int | None = None
     units: dict[str, str] = field(default_factory=dict)
     time_note: str = "the file has no time column"
+    meta: dict = field(default_factory=dict)
 
 
 def fail(path: str, message: str, hint: str | None = None) -> InputDataError:
@@ -143,20 +144,33 @@ def to_float(text: str, decimal: str = ".") -> float:
 
 
 def open_csv(cfg: ImportConfig, path: str) -> Plan:
-    """Plan the chunked reading of a delimited text file with a header row."""
+    """Plan the chunked reading of a delimited text file, with or without a header row.
+
+    Without a header row (``cfg.header`` false, or ``None`` and the first row is all numbers)
+    the columns are named ``col0``, ``col1`` ... (or ``cfg.columns``) and selected by 0-based
+    index; no time column is assumed unless ``cfg.time`` names one.
+    """
     enc, lines, complete = _peek_text(cfg.path, cfg.comment, path)
     if not lines:
-        raise fail(path, "is empty (no header row)")
+        raise fail(path, "is empty (no header row)" if cfg.header else "is empty (no data rows)")
     sep = _delimiter(cfg.delimiter) or _sniff_delimiter(lines)
-    decimal = _sniff_decimal(lines[1:], sep)
-    names = _split(lines[0], sep)
-    if all(_is_number(n, decimal) for n in names if n):
+    first = _split(lines[0], sep)
+    numeric = all(_is_number(n, _sniff_decimal(lines, sep)) for n in first if n)
+    headerless = numeric if cfg.header is None else not cfg.header
+    decimal = _sniff_decimal(lines if headerless else lines[1:], sep)
+    if headerless:
+        names = _headerless_names(first, cfg.columns, path)
+    elif numeric:
         raise fail(
             path,
             f"has no header row (first line {show(lines[0])} looks like data)",
-            hint="add a header row naming the columns, e.g. time_s,force_N,accel_m_s2",
+            hint="add a header row naming the columns, or set header: false to select by index",
         )
-    if complete and len(lines) < 2:
+    elif cfg.columns is not None:
+        raise fail(path, "has a header row; columns: names the columns of headerless files only")
+    else:
+        names = first
+    if complete and len(lines) < 2 and not headerless:
         raise fail(path, "has no data rows after the header")
     sels = [*cfg.inputs, *cfg.outputs]
     cols = [resolve_column(s, names, path) for s in sels]
@@ -164,6 +178,8 @@ def open_csv(cfg: ImportConfig, path: str) -> Plan:
     if cfg.time is not None:
         t_col = resolve_column(cfg.time, names, path)
         scale = time_scale(names[t_col]) or 1.0
+    elif headerless:
+        note = "it has no header row naming a time column"
     elif names and time_scale(names[0]) is not None:
         t_col, scale = 0, time_scale(names[0])
     else:
@@ -174,7 +190,8 @@ def open_csv(cfg: ImportConfig, path: str) -> Plan:
     opts = dict(
         sep=r"\s+" if sep == " " else sep,
         comment=cfg.comment or None,
-        header=0,
+        header=None if headerless else 0,
+        names=names if headerless else None,
         encoding=enc,
         encoding_errors="replace",
         index_col=False,
@@ -191,7 +208,20 @@ def open_csv(cfg: ImportConfig, path: str) -> Plan:
         names[t_col] if t_col is not None else None,
         blocks,
         time_note=note or "the file has no time column",
+        meta={"header": not headerless},
     )
+
+
+def _headerless_names(first: list[str], columns: list[str] | None, path: str) -> list[str]:
+    """``col0``, ``col1`` ... (or the configured names) for the fields of a headerless row."""
+    width = len(first)
+    while width > 1 and not first[width - 1]:
+        width -= 1  # trailing delimiters, as in the DaISy files
+    if columns is None:
+        return [f"col{i}" for i in range(width)]
+    if len(columns) != width:
+        raise fail(path, f"columns: {len(columns)} names given but the rows have {width} fields")
+    return list(columns)
 
 
 def _csv_blocks(file, path, opts, names, wanted, cols, t_col, scale, size) -> Iterator[Block]:
@@ -228,7 +258,7 @@ def _csv_blocks(file, path, opts, names, wanted, cols, t_col, scale, size) -> It
     except Exception as exc:
         raise fail(path, _parser_message(exc, row0)) from exc
     if row0 == 0:
-        raise fail(path, "has no data rows after the header")
+        raise fail(path, "has no data rows" + (" after the header" if opts["header"] == 0 else ""))
 
 
 def _numeric(col, path: str, name: str, row0: int, opts: dict) -> np.ndarray:

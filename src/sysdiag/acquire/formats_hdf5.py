@@ -1,9 +1,12 @@
 """Readers for HDF5 files (h5py, read a slice at a time) and MATLAB ``.mat`` files.
 
-HDF5 channels are dataset paths (``"/data/force"`` or a unique base name ``"force"``); a column of
-a 2-D ``(n, k)`` dataset is ``"path:col"``. MAT channels are variable names; a column of a 2-D
-variable is ``"var:col"``. MAT v7.3 files are HDF5 and are read like HDF5 (with MATLAB's
-column-major layout).
+HDF5 channels are dataset paths (``"/data/force"`` or a unique base name ``"force"``); one signal
+of a 2-D dataset is ``"path:i"``. MAT channels are variable names; one signal of a 2-D variable is
+``"var:i"``. The samples of a 2-D array run along its longer axis and ``i`` counts along the
+other one, so ``"Acceleration:1"`` is row 1 of a ``(3, n)`` and column 1 of an ``(n, 3)`` array;
+a square array is read as ``(n, k)`` (MATLAB's ``n``-by-``k`` in v7.3 files). MAT v7.3 files are
+HDF5 and are read like HDF5. A sample time comes from a ``ts``/``dt``-like or ``Fs``-like
+attribute (HDF5) or scalar variable (MAT).
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ if TYPE_CHECKING:
     from sysdiag.acquire.importers import ImportConfig
 
 _TS_KEYS = ("ts", "Ts", "dt", "sample_time", "sampling_interval", "wf_increment")
-_FS_KEYS = ("fs", "sample_rate", "sampling_rate")
+_FS_KEYS = ("fs", "Fs", "FS", "sample_rate", "sampling_rate")
 
 
 @dataclass
@@ -63,13 +66,22 @@ def _layout(shape: tuple, index: int | None, what: str, name: str, path: str, ma
                 return 0, 0, shape[0]
             if shape[0] == 1:
                 return 0, 1, shape[1]
-            raise fail(path, f"{what} has shape {shape}; select a column as '{name}:0'")
-        axis = 1 if matlab else 0
+            raise fail(path, f"{what} has shape {shape}; select one signal as '{name}:0'")
+        axis = sample_axis(shape, 1 if matlab else 0)
         width = shape[1 - axis]
         if index >= width:
-            raise fail(path, f"{what} has {width} columns, no column {index}")
+            raise fail(
+                path, f"{what} has shape {shape}: {width} signals (0-based), no signal {index}"
+            )
         return index, axis, shape[axis]
     raise fail(path, f"{what} has shape {shape}, not a signal (1-D or 2-D)")
+
+
+def sample_axis(shape: tuple, default: int = 0) -> int:
+    """Axis of a 2-D array along which the samples run: the longer one, ``default`` if square."""
+    if shape[0] == shape[1]:
+        return default
+    return 0 if shape[0] > shape[1] else 1
 
 
 def _check_kind(dtype, what: str, path: str) -> None:
@@ -278,10 +290,7 @@ def open_mat(cfg: ImportConfig, path: str) -> Plan:
         scale = time_scale(time_col[0].label) or 1.0
     everything = [c for c, _ in cols] + ([time_col[0]] if time_col else [])
     n = _check_lengths(everything, path)
-    ts = None
-    for k in _TS_KEYS:
-        if ts is None and k in variables and np.size(variables[k]) == 1:
-            ts = _positive(variables[k]) if variables[k].dtype.kind in "fiu" else None
+    ts = _mat_ts(variables)
     labels = [c.label for c, _ in cols]
     check_distinct(labels, time_col[0].label if time_col else None, path)
     data = np.column_stack([v for _, v in cols]) if cols else np.zeros((n, 0))
@@ -300,6 +309,23 @@ def open_mat(cfg: ImportConfig, path: str) -> Plan:
         n=n,
         time_note="it has no time variable (name one with time:)",
     )
+
+
+def _mat_ts(variables: dict) -> float | None:
+    """Sample time from a scalar ``ts``-like variable, else ``1 / Fs``-like, else ``None``."""
+
+    def scalar(key: str) -> float | None:
+        v = variables.get(key)
+        ok = isinstance(v, np.ndarray) and v.size == 1 and v.dtype.kind in "fiu"
+        return _positive(v) if ok else None
+
+    for k in _TS_KEYS:
+        if scalar(k) is not None:
+            return scalar(k)
+    for k in _FS_KEYS:
+        if scalar(k) is not None:
+            return 1.0 / scalar(k)
+    return None
 
 
 def _mat_col(variables: dict, sel, path: str) -> tuple[_Col, np.ndarray]:

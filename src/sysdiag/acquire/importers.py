@@ -95,6 +95,8 @@ class ImportConfig(StrictModel):
     def _some_channel(self) -> ImportConfig:
         if not self.inputs and not self.outputs:
             raise ValueError("name at least one input or output column")
+        if self.columns is not None and len(set(self.columns)) != len(self.columns):
+            raise ValueError("columns: each name may appear once")
         return self
 
 

@@ -1,0 +1,1 @@
+"""Estimators: ``fit(data: IOData, config: IdentifyConfig) -> Model`` for every structure."""

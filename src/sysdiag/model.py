@@ -1,0 +1,323 @@
+"""The one model type every estimator returns: polynomial (per output) or state space.
+
+A polynomial model holds one multi-input block per output ``i`` (sysdiag's MIMO polynomial form:
+outputs are not coupled through A)::
+
+    A_i(q) y_i(t) = sum_j B_ij(q) / F_ij(q) q^-nk_ij u_j(t) + C_i(q) / D_i(q) e_i(t)
+
+with polynomials in ``q^-1`` stored as coefficient arrays starting at the ``q^0`` term (A, C, D, F
+monic; B starts at its first coefficient, the delay ``nk_ij`` kept apart). ARX, ARMAX, OE, BJ and
+the general family are special cases. A state-space model holds ``A, B, C, D`` and the Kalman gain
+``K`` of the innovations form ``x+ = A x + B u + K e``, ``y = C x + D u + e``.
+
+The free parameters of each block are ordered ``a_1..a_na, b_j (per input), c_1..c_nc,
+d_1..d_nd, f_j (per input)`` and concatenated over outputs; ``covariance`` refers to that vector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sysdiag.data import Channel
+from sysdiag.errors import InputDataError
+
+MODEL_STRUCTURES = ("arx", "armax", "oe", "bj", "poly", "iv", "ss", "rls")
+
+
+@dataclass
+class PolyBlock:
+    """The polynomials of one output: A, C, D (arrays) and B, F, nk (one entry per input)."""
+
+    A: np.ndarray
+    B: list[np.ndarray]
+    C: np.ndarray
+    D: np.ndarray
+    F: list[np.ndarray]
+    nk: list[int]
+
+    def __post_init__(self):
+        self.A = np.atleast_1d(np.asarray(self.A, dtype=float))
+        self.C = np.atleast_1d(np.asarray(self.C, dtype=float))
+        self.D = np.atleast_1d(np.asarray(self.D, dtype=float))
+        self.B = [np.atleast_1d(np.asarray(b, dtype=float)) for b in self.B]
+        self.F = [np.atleast_1d(np.asarray(f, dtype=float)) for f in self.F]
+        self.nk = [int(k) for k in self.nk]
+        if not (len(self.B) == len(self.F) == len(self.nk)):
+            raise ValueError("B, F and nk need one entry per input")
+
+    @property
+    def orders(self) -> dict:
+        """``na, nb, nc, nd, nf, nk`` (nb, nf, nk as lists over inputs)."""
+        return {
+            "na": len(self.A) - 1,
+            "nb": [len(b) for b in self.B],
+            "nc": len(self.C) - 1,
+            "nd": len(self.D) - 1,
+            "nf": [len(f) - 1 for f in self.F],
+            "nk": list(self.nk),
+        }
+
+    def parameter_vector(self) -> np.ndarray:
+        """Free parameters in the documented order."""
+        parts = [self.A[1:], *self.B, self.C[1:], self.D[1:], *(f[1:] for f in self.F)]
+        return np.concatenate([np.asarray(p, dtype=float) for p in parts])
+
+    def parameter_names(self, output: int = 0, n_outputs: int = 1) -> list[str]:
+        """Names like ``a1``, ``b1_2`` (input 1, coefficient 2), ``c1``; output prefix if MIMO."""
+        pre = f"y{output + 1}." if n_outputs > 1 else ""
+        names = [f"{pre}a{i}" for i in range(1, len(self.A))]
+        for j, b in enumerate(self.B):
+            names += [f"{pre}b{j + 1}_{i}" for i in range(len(b))]
+        names += [f"{pre}c{i}" for i in range(1, len(self.C))]
+        names += [f"{pre}d{i}" for i in range(1, len(self.D))]
+        for j, f in enumerate(self.F):
+            names += [f"{pre}f{j + 1}_{i}" for i in range(1, len(f))]
+        return names
+
+    def transfer(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Input ``j`` to the output as (num, den) in ``q^-1``, delay included in num."""
+        num = np.concatenate([np.zeros(self.nk[j]), self.B[j]])
+        den = np.polymul(self.A, self.F[j])
+        return _trim_pair(num, den)
+
+    def noise_transfer(self) -> tuple[np.ndarray, np.ndarray]:
+        """The noise filter ``C / (A D)`` as (num, den) in ``q^-1``."""
+        return _trim_pair(self.C.copy(), np.polymul(self.A, self.D))
+
+    def to_dict(self) -> dict:
+        """Plain form for the model artifact."""
+        return {
+            "A": self.A,
+            "B": self.B,
+            "C": self.C,
+            "D": self.D,
+            "F": self.F,
+            "nk": self.nk,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PolyBlock:
+        """Inverse of :meth:`to_dict`."""
+        return cls(d["A"], d["B"], d["C"], d["D"], d["F"], d["nk"])
+
+
+@dataclass
+class StateSpaceBlock:
+    """Discrete innovations-form state space ``(A, B, C, D, K)``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    K: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.A = np.atleast_2d(np.asarray(self.A, dtype=float))
+        n = self.A.shape[0]
+        self.B = np.asarray(self.B, dtype=float).reshape(n, -1)
+        self.C = np.asarray(self.C, dtype=float).reshape(-1, n)
+        self.D = np.asarray(self.D, dtype=float).reshape(self.C.shape[0], self.B.shape[1])
+        if self.K is not None:
+            self.K = np.asarray(self.K, dtype=float).reshape(n, self.C.shape[0])
+
+    def to_dict(self) -> dict:
+        """Plain form for the model artifact."""
+        return {"A": self.A, "B": self.B, "C": self.C, "D": self.D, "K": self.K}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> StateSpaceBlock:
+        """Inverse of :meth:`to_dict`."""
+        return cls(d["A"], d["B"], d["C"], d["D"], d.get("K"))
+
+
+@dataclass
+class Model:
+    """An identified (or given) discrete-time model with its uncertainty and fit summary.
+
+    Parameters
+    ----------
+    structure : str
+        One of ``MODEL_STRUCTURES``.
+    ts : float
+        Sample time in seconds.
+    inputs, outputs : list of Channel
+        Channel descriptions (from the dataset).
+    poly : list of PolyBlock, optional
+        One block per output, for polynomial models.
+    ss : StateSpaceBlock, optional
+        For state-space models.
+    noise_variance : ndarray
+        Innovation variance per output (or covariance matrix for state space).
+    covariance : ndarray, optional
+        Covariance of :meth:`parameter_vector`.
+    fit : dict
+        Loss, AIC, AICc, BIC, FPE, fit percent, number of samples ...
+    preprocessing : dict
+        What was done to the data before estimation (mean removal, detrend, prefilter ...).
+    info : dict
+        Estimator details: method, iterations, convergence, data sha256 ...
+    """
+
+    structure: str
+    ts: float
+    inputs: list[Channel]
+    outputs: list[Channel]
+    poly: list[PolyBlock] | None = None
+    ss: StateSpaceBlock | None = None
+    noise_variance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    covariance: np.ndarray | None = None
+    fit: dict = field(default_factory=dict)
+    preprocessing: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if (self.poly is None) == (self.ss is None):
+            raise ValueError("a model is either polynomial or state space")
+        self.noise_variance = np.asarray(self.noise_variance, dtype=float)
+        if self.covariance is not None:
+            self.covariance = np.asarray(self.covariance, dtype=float)
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs."""
+        if self.poly is not None:
+            return len(self.poly[0].B)
+        return self.ss.B.shape[1]
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of outputs."""
+        return len(self.poly) if self.poly is not None else self.ss.C.shape[0]
+
+    def parameter_vector(self) -> np.ndarray:
+        """All free parameters (polynomial models), outputs concatenated."""
+        if self.poly is None:
+            return np.zeros(0)
+        return np.concatenate([b.parameter_vector() for b in self.poly])
+
+    def parameter_names(self) -> list[str]:
+        """Names of :meth:`parameter_vector`'s entries."""
+        if self.poly is None:
+            return []
+        ny = len(self.poly)
+        return [n for i, b in enumerate(self.poly) for n in b.parameter_names(i, ny)]
+
+    def standard_errors(self) -> np.ndarray | None:
+        """Square roots of the covariance diagonal, or None without a covariance."""
+        if self.covariance is None or self.covariance.size == 0:
+            return None
+        return np.sqrt(np.clip(np.diag(self.covariance), 0.0, None))
+
+    def transfer(self, i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Input ``j`` to output ``i`` as (num, den) in ``z`` (descending powers, same length)."""
+        if self.poly is not None:
+            num, den = self.poly[i].transfer(j)
+            return _qinv_to_z(num, den)
+        from scipy import signal
+
+        num, den = signal.ss2tf(self.ss.A, self.ss.B, self.ss.C, self.ss.D, input=j)
+        return np.atleast_1d(num[i]), np.atleast_1d(den)
+
+    def poles_zeros(self) -> dict[str, dict[str, Any]]:
+        """Poles and zeros per channel pair ``"y<i>/u<j>"`` as ``[re, im]`` lists."""
+        out = {}
+        for i in range(self.n_outputs):
+            for j in range(self.n_inputs):
+                num, den = self.transfer(i, j)
+                num = np.trim_zeros(num, "f")
+                zeros = np.roots(num) if num.size > 1 else np.zeros(0)
+                poles = np.roots(den) if den.size > 1 else np.zeros(0)
+                out[f"{self.outputs[i].name}/{self.inputs[j].name}"] = {
+                    "poles": _pairs(poles),
+                    "zeros": _pairs(zeros),
+                }
+        return out
+
+    def to_control(self):
+        """The model as python-control: a discrete ``TransferFunction`` (polynomial models) or
+        ``StateSpace`` (state-space models) with ``dt = ts``, from inputs to outputs."""
+        import control
+
+        if self.ss is not None:
+            return control.ss(self.ss.A, self.ss.B, self.ss.C, self.ss.D, self.ts)
+        nums = [
+            [self.transfer(i, j)[0] for j in range(self.n_inputs)] for i in range(self.n_outputs)
+        ]
+        dens = [
+            [self.transfer(i, j)[1] for j in range(self.n_inputs)] for i in range(self.n_outputs)
+        ]
+        if self.n_inputs == 1 and self.n_outputs == 1:
+            return control.tf(nums[0][0], dens[0][0], self.ts)
+        return control.tf(nums, dens, self.ts)
+
+    def to_dict(self) -> dict:
+        """The model artifact's content (without the envelope)."""
+        d: dict[str, Any] = {
+            "structure": self.structure,
+            "ts": self.ts,
+            "inputs": [c.to_dict() for c in self.inputs],
+            "outputs": [c.to_dict() for c in self.outputs],
+            "noise_variance": self.noise_variance,
+            "parameters": {
+                "names": self.parameter_names(),
+                "values": self.parameter_vector(),
+                "std": self.standard_errors(),
+            },
+            "covariance": self.covariance,
+            "channel_pairs": self.poles_zeros(),
+            "fit": self.fit,
+            "preprocessing": self.preprocessing,
+            "info": self.info,
+        }
+        if self.poly is not None:
+            d["polynomial"] = [b.to_dict() for b in self.poly]
+            d["orders"] = [b.orders for b in self.poly]
+        else:
+            d["state_space"] = self.ss.to_dict()
+            d["orders"] = {"nx": int(self.ss.A.shape[0])}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str = "model") -> Model:
+        """Rebuild a model from :meth:`to_dict` output (as read from JSON)."""
+        try:
+            inputs = [Channel(**c) for c in d["inputs"]]
+            outputs = [Channel(**c) for c in d["outputs"]]
+            poly = [PolyBlock.from_dict(b) for b in d["polynomial"]] if "polynomial" in d else None
+            ss = StateSpaceBlock.from_dict(d["state_space"]) if "state_space" in d else None
+            cov = d.get("covariance")
+            return cls(
+                structure=d["structure"],
+                ts=float(d["ts"]),
+                inputs=inputs,
+                outputs=outputs,
+                poly=poly,
+                ss=ss,
+                noise_variance=np.asarray(d.get("noise_variance") or [], dtype=float),
+                covariance=None if cov is None else np.asarray(cov, dtype=float),
+                fit=d.get("fit") or {},
+                preprocessing=d.get("preprocessing") or {},
+                info=d.get("info") or {},
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputDataError(
+                f"{source}: malformed model ({type(exc).__name__}: {exc})"
+            ) from exc
+
+
+def _trim_pair(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+
+
+def _qinv_to_z(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients in q^-1 to descending powers of z, padded to equal length."""
+    n = max(len(num), len(den))
+    return np.pad(num, (0, n - len(num))), np.pad(den, (0, n - len(den)))
+
+
+def _pairs(values: np.ndarray) -> list[list[float]]:
+    order = np.lexsort((np.imag(values), np.real(values)))
+    return [[float(np.real(v)), float(np.imag(v))] for v in np.asarray(values)[order]]
