@@ -24,9 +24,10 @@ from sysdiag.config_base import StrictModel
 from sysdiag.data import QUANTITIES, Channel
 from sysdiag.errors import ConfigError
 from sysdiag.faults import FaultConfig
+from sysdiag.identify.config import IdentifyConfig
 from sysdiag.noise import NoiseConfig
 from sysdiag.plants import PlantConfig
-from sysdiag.signals import SignalConfig
+from sysdiag.signal_config import SignalConfig
 
 CONFIG_SCHEMA_VERSION = 1
 
@@ -118,6 +119,7 @@ class SysdiagConfig(StrictModel):
     schema_version: int = CONFIG_SCHEMA_VERSION
     system: SystemConfig = SystemConfig()
     acquire: AcquireConfig = AcquireConfig()
+    identify: IdentifyConfig = IdentifyConfig()
 
     @field_validator("schema_version")
     @classmethod

@@ -38,7 +38,6 @@ import math
 
 import numpy as np
 from pydantic import Field, field_validator, model_validator
-from scipy import linalg, signal
 
 from sysdiag.config_base import StrictModel
 from sysdiag.errors import ConfigError, InputDataError
@@ -124,6 +123,8 @@ def filter_h2_norm(num, den) -> float:
     if length == 1 or not np.any(num[1:] - num[0] * den[1:]):
         return float(abs(num[0]))
     a, b, c, d = companion_realization(num, den)
+    from scipy import linalg
+
     p = linalg.solve_discrete_lyapunov(a, b @ b.T)
     return float(np.sqrt((c @ p @ c.T + d @ d.T)[0, 0]))
 
@@ -193,6 +194,8 @@ def generate_noise(
     else:
         filters = [(np.ones(1), np.ones(1))] * ny
         shape = "white"
+    from scipy import signal
+
     burn = max(_burn_in(b, a) for b, a in filters)
     rng = np.random.default_rng(used_seed)
     white = rng.standard_normal((n + burn, ny))

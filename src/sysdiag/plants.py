@@ -28,10 +28,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Annotated, Literal, NamedTuple
 
-import control
 import numpy as np
 from pydantic import Field, TypeAdapter, model_validator
-from scipy import signal
 
 from sysdiag.config_base import StrictModel
 from sysdiag.errors import ConfigError, InputDataError
@@ -251,8 +249,10 @@ class DiscreteSS:
     D: np.ndarray
     ts: float
 
-    def to_control(self) -> control.StateSpace:
+    def to_control(self):
         """The equivalent ``control.StateSpace`` (discrete, ``dt = ts``)."""
+        import control
+
         return control.ss(self.A, self.B, self.C, self.D, self.ts)
 
 
@@ -302,6 +302,8 @@ def sdof_matrices(m: float, c: float, k: float, output: str):
 
 
 def _zoh(a, b, c, d, ts) -> DiscreteSS:
+    from scipy import signal
+
     ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c, d), ts, method="zoh")
     return DiscreteSS(ad, bd, cd, dd, ts)
 
@@ -391,6 +393,8 @@ def _check_positive_ts(ts: float) -> None:
 
 
 def _simulate_polynomial(plant: PolynomialPlant, u: np.ndarray) -> np.ndarray:
+    from scipy import signal
+
     blocks = plant.blocks()
     y = np.zeros((u.shape[0], len(blocks)))
     for i, blk in enumerate(blocks):

@@ -265,9 +265,11 @@ def test_no_time_column_and_no_ts(tmp_path):
     expect(ImportConfig(path=str(path), inputs=["force"], outputs=["accel"]), "no sample time")
 
 
-def test_header_row_required(tmp_path):
+def test_header_row_required_when_header_true(tmp_path):
     path = write_csv(tmp_path / "rec.csv", "0,1,2", [(1, 2, 3)])
-    expect(ImportConfig(path=str(path), outputs=[1], ts=1.0), "has no header row")
+    expect(ImportConfig(path=str(path), outputs=[1], ts=1.0, header=True), "has no header row")
+    _, _, y = read_all(open_source(ImportConfig(path=str(path), outputs=[1], ts=1.0)))
+    assert y[:, 0].tolist() == [1.0, 2.0]  # auto: a numeric first row is data
 
 
 def test_ragged_row_names_line(tmp_path):

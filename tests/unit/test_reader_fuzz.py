@@ -18,7 +18,7 @@ from sysdiag.acquire.importers import ImportConfig, open_source
 from sysdiag.acquire.repairs import RepairConfig
 from sysdiag.errors import SysdiagError
 
-SUFFIXES = [".csv", ".h5", ".mat", ".tdms", ".lvm"]
+SUFFIXES = [".csv", ".h5", ".mat", ".tdms", ".lvm", ".npy"]
 FUZZ = settings(
     max_examples=60,
     deadline=None,
@@ -67,6 +67,8 @@ def valid_bytes(suffix: str) -> bytes:
                     f.create_dataset(name, data=v)
         elif suffix == ".mat":
             scipy.io.savemat(path, {"t": t, "u": u, "y": y})
+        elif suffix == ".npy":
+            np.save(path, np.vstack([t, u, y]))
         elif suffix == ".tdms":
             with TdmsWriter(path) as w:
                 props = {"wf_increment": 0.01}
@@ -84,12 +86,17 @@ def valid_bytes(suffix: str) -> bytes:
 
 VALID = {s: valid_bytes(s) for s in SUFFIXES}
 CHANNELS = {"inputs": ["u"], "outputs": ["y"]}
+NPY_CHANNELS = {"inputs": ["1"], "outputs": ["2"]}  # .npy signals are selected by index
+
+
+def channels(suffix: str) -> dict:
+    return NPY_CHANNELS if suffix == ".npy" else CHANNELS
 
 
 @FUZZ
 @given(suffix=st.sampled_from(SUFFIXES), data=st.binary(max_size=3000))
 def test_random_bytes(suffix, data):
-    fuzz_file(suffix, data, ts=0.01, **CHANNELS)
+    fuzz_file(suffix, data, ts=0.01, **channels(suffix))
 
 
 @FUZZ
@@ -102,7 +109,8 @@ def test_truncated_and_corrupted_valid_files(suffix, cut, flips):
     raw = bytearray(VALID[suffix])
     for where, value in flips:
         raw[min(int(where * len(raw)), len(raw) - 1)] = value
-    fuzz_file(suffix, bytes(raw[: max(1, int(cut * len(raw)) + 1)]), **CHANNELS)
+    cfg = {**channels(suffix), **({"time": 0} if suffix == ".npy" else {})}
+    fuzz_file(suffix, bytes(raw[: max(1, int(cut * len(raw)) + 1)]), **cfg)
 
 
 CELL = st.one_of(

@@ -85,7 +85,7 @@ class QualityReport:
 class _Rails:
     """Flat runs at the running max (side 0) and min (side 1) of one channel, across blocks.
 
-    Per side: ``level``, samples in runs of at least ``run`` equal samples at it (``flat``),
+    Per side: ``level``, the samples in runs of at least ``run`` equal samples at it (``flat``),
     the number of such runs (``runs``) and all samples exactly at it (``at``).
     """
 
@@ -120,7 +120,7 @@ class _Rails:
         if not len(vals):
             return
         for side, m in enumerate((vals.max(), vals.min())):
-            if (m > self.level[0]) if side == 0 else (m < self.level[1]):
+            if m > self.level[0] if side == 0 else m < self.level[1]:
                 self.level[side] = m
                 self.flat[side] = self.runs[side] = self.at[side] = 0
             at = vals == self.level[side]
@@ -129,21 +129,19 @@ class _Rails:
             self.runs[side] += int(sel.sum())
             self.at[side] += int(lens[at].sum())
 
-    def clipped(self, mean: float) -> tuple[int, int, int]:
-        """Samples in flat runs at the rails, the number of runs, and all samples at the rails.
+    @np.errstate(over="ignore", invalid="ignore")
+    def clipped(self, mean: float, n: int) -> tuple[int, int, bool]:
+        """Samples in flat runs at the rails, the number of such runs, and whether it is binary.
 
-        A level within ``_BASELINE`` of the range from the mean is the signal's rest level
-        (the zero between the hits of an impact hammer), not a rail, and is not counted in the
-        first two; a constant channel has a single level.
+        A level within ``_BASELINE`` of the range from the mean is the channel's rest level
+        (the zero between the hits of an impact hammer), not a rail. The channel is binary
+        (PRBS, steps, rectangular pulses) when more than ``_TWO_LEVEL`` of its ``n`` samples,
+        not counting those at a rest level, sit exactly at its max or min.
         """
-        sides = [0] if self.level[0] == self.level[1] else [0, 1]
-        span = self.level[0] - self.level[1]
-        rails = [i for i in sides if not abs(self.level[i] - mean) <= _BASELINE * span]
-        return (
-            int(self.flat[rails].sum()),
-            int(self.runs[rails].sum()),
-            int(self.at[sides].sum()),
-        )
+        rest = np.abs(self.level - mean) <= _BASELINE * (self.level[0] - self.level[1])
+        rails = ~rest
+        binary = int(self.at[rails].sum()) > _TWO_LEVEL * (n - int(self.at[rest].sum()))
+        return int(self.flat[rails].sum()), int(self.runs[rails].sum()), binary
 
 
 class _Inspector:
@@ -280,31 +278,23 @@ class _Inspector:
             raise self.err(f"column '{lab}' has no finite value (all {self.n} samples are NaN)")
         rail = self.rails[j]
         rail.finish()
-        samples, runs, at_levels = rail.clipped(float(self.s1[j] / nf))
-        frac = samples / nf
-        stats = ChannelStats(
-            float(self.lo[j]),
-            float(self.hi[j]),
-            float(self.s1[j] / nf),
-            float(np.sqrt(self.s2[j] / nf)),
-            int(self.nan[j]),
-            frac,
-        )
-        constant = stats.max == stats.min
-        if constant:
-            stats.clipped_fraction = 0.0
-            msg = f"column '{lab}' is constant ({stats.max:.6g} in all {nf} finite samples)"
+        mean, rms = float(self.s1[j] / nf), float(np.sqrt(self.s2[j] / nf))
+        samples, runs, binary = rail.clipped(mean, nf)
+        lo, hi = float(self.lo[j]), float(self.hi[j])
+        clipped = hi != lo and runs >= 2 and not binary
+        frac = samples / nf if clipped else 0.0
+        stats = ChannelStats(lo, hi, mean, rms, int(self.nan[j]), frac)
+        if hi == lo:
+            msg = f"column '{lab}' is constant ({hi:.6g} in all {nf} finite samples)"
             self._policy(self.checks.constant, msg, report, "check the wiring and the gain")
-        elif runs >= 2 and at_levels / nf <= _TWO_LEVEL:
+        elif clipped:
             msg = (
                 f"column '{lab}' looks clipped: {100 * frac:.1f} % of its samples sit in {runs} "
-                f"flat runs (>= {self.checks.clipping_run} samples) at its max {stats.max:.6g} "
-                f"or min {stats.min:.6g}"
+                f"flat runs (>= {self.checks.clipping_run} samples) at its max {hi:.6g} "
+                f"or min {lo:.6g}"
             )
             hint = "lower the excitation or the sensor range, or set checks clipping: warn"
             self._policy(self.checks.clipping, msg, report, hint)
-        else:
-            stats.clipped_fraction = 0.0
         return stats
 
     def _policy(self, mode: str, msg: str, report: QualityReport, hint: str) -> None:

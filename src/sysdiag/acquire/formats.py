@@ -238,10 +238,11 @@ def _csv_blocks(file, path, opts, names, wanted, cols, t_col, scale, size) -> It
                 if df is None:
                     break
                 if any(issubclass(w.category, pd.errors.ParserWarning) for w in caught):
+                    where = "header" if opts["header"] == 0 else "first row"
                     raise fail(
                         path,
                         f"rows {row0 + 1}-{row0 + len(df)}: a row has more fields than the "
-                        f"{len(names)} columns of the header",
+                        f"{len(names)} columns of the {where}",
                     )
                 if df.shape[1] != len(wanted):
                     raise fail(path, "the header and the data rows do not match (quotes?)")
@@ -332,7 +333,7 @@ def _sniff_delimiter(lines: list[str]) -> str:
     if len(counts) == 1 and counts.pop() >= 2:
         return " "
     best = max(("\t", ";", ","), key=lambda s: len(_split(sample[0], s)))
-    return best
+    return " " if len(sample[0].split()) > len(_split(sample[0], best)) else best
 
 
 def _sniff_decimal(data_lines: list[str], sep: str) -> str:

@@ -133,6 +133,7 @@ def open_hdf5(cfg: ImportConfig, path: str, matlab: bool = False) -> Plan:
             everything = cols + ([time_col] if time_col else [])
             n = _check_lengths(everything, path)
             ts, t0 = _h5_ts(fh, cols[-1].key)
+            ts = _h5_scalar_ts(fh) if ts is None else ts
             units = {c.label: _h5_unit(fh[c.key]) for c in cols}
     except SysdiagError:
         raise
@@ -207,6 +208,20 @@ def _h5_ts(fh, key: str) -> tuple[float | None, float]:
                 t0 = 0.0
             t0 = t0 if np.isfinite(t0) else 0.0
     return ts, t0
+
+
+def _h5_scalar_ts(fh) -> float | None:
+    """Sample time from a scalar root dataset ``ts``-like or ``Fs``-like (MAT v7.3 variables)."""
+    import h5py
+
+    for keys, invert in ((_TS_KEYS, False), (_FS_KEYS, True)):
+        for k in keys:
+            ds = fh.get(k)
+            if isinstance(ds, h5py.Dataset) and ds.size == 1 and ds.dtype.kind in "fiu":
+                x = _positive(ds[()])
+                if x is not None:
+                    return 1.0 / x if invert else x
+    return None
 
 
 def _h5_unit(ds) -> str:

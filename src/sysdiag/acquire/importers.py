@@ -271,8 +271,9 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
     Returns
     -------
     Source
-        With ``ts`` from ``cfg.ts`` or the file (``Delta_X``, ``wf_increment``, a ``ts``
-        attribute), ``n_samples`` when the format knows it.
+        With ``ts`` from ``cfg.ts`` or the file (``Delta_X``, ``wf_increment``, a ``ts`` or
+        ``Fs`` attribute or variable), ``n_samples`` when the format knows it; time stamps read
+        from a time column are multiplied by ``cfg.time_scale``.
 
     Raises
     ------

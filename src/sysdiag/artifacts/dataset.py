@@ -102,22 +102,8 @@ class DatasetWriter:
             self._time = self._h5.create_dataset(
                 "time", (0,), maxshape=(None,), chunks=(self._chunk,), dtype="f8", **opts
             )
-            self._u = self._h5.create_dataset(
-                "u",
-                (0, nu),
-                maxshape=(None, nu),
-                chunks=(self._chunk, max(nu, 1)),
-                dtype="f8",
-                **opts,
-            )
-            self._y = self._h5.create_dataset(
-                "y",
-                (0, ny),
-                maxshape=(None, ny),
-                chunks=(self._chunk, max(ny, 1)),
-                dtype="f8",
-                **opts,
-            )
+            self._u = self._matrix("u", nu, opts)
+            self._y = self._matrix("y", ny, opts)
         else:
             self._fh = open(self._tmp, "w", encoding="utf-8", newline="\n")
             self._fh.write(f"{CSV_MAGIC}\n# envelope: {dumps_compact(self.envelope)}\n")
@@ -125,6 +111,20 @@ class DatasetWriter:
             self._fh.write(f"# ts: {self.ts!r}\n")
             cols = ["time_s", *(c.column for c in self.inputs), *(c.column for c in self.outputs)]
             self._csv_header = ",".join(cols) + "\n"
+
+    def _matrix(self, name: str, width: int, opts: dict):
+        # HDF5 cannot chunk a zero-width dataset; a record without inputs (or outputs) gets a
+        # fixed-shape empty dataset at close instead.
+        if width == 0:
+            return None
+        return self._h5.create_dataset(
+            name,
+            (0, width),
+            maxshape=(None, width),
+            chunks=(self._chunk, width),
+            dtype="f8",
+            **opts,
+        )
 
     def append(self, t: np.ndarray, u: np.ndarray, y: np.ndarray) -> None:
         """Append a chunk of samples: ``t`` (n,), ``u`` (n, nu), ``y`` (n, ny)."""
@@ -134,6 +134,8 @@ class DatasetWriter:
         y = np.asarray(y, dtype=float).reshape(n, len(self.outputs))
         if self.format == "hdf5":
             for ds, block in ((self._time, t), (self._u, u), (self._y, y)):
+                if ds is None:
+                    continue
                 ds.resize(self.n_samples + n, axis=0)
                 ds[self.n_samples : self.n_samples + n] = block
         else:
@@ -157,6 +159,12 @@ class DatasetWriter:
             return self.path
         try:
             if self.format == "hdf5":
+                for name, ds, width in (
+                    ("u", self._u, len(self.inputs)),
+                    ("y", self._y, len(self.outputs)),
+                ):
+                    if ds is None:
+                        self._h5.create_dataset(name, shape=(self.n_samples, width), dtype="f8")
                 attrs = self._h5.attrs
                 attrs["kind"] = "dataset"
                 attrs["schema_version"] = self.envelope["schema_version"]

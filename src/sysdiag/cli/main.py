@@ -19,6 +19,7 @@ EXIT_OK, EXIT_VERDICT, EXIT_USAGE, EXIT_ESTIMATION, EXIT_INTERNAL = 0, 1, 2, 3, 
 COMMANDS = {
     "acquire": ("sysdiag.cli.acquire_cmd", "acquire"),
     "config": ("sysdiag.cli.config_cmd", "config"),
+    "identify": ("sysdiag.cli.identify_cmd", "identify"),
 }
 
 

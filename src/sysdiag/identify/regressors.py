@@ -1,0 +1,284 @@
+"""ARX regressor matrices for one output (MISO block), from one or several records.
+
+Column layout (the parameter order of :class:`sysdiag.model.PolyBlock`)::
+
+    phi(t) = [-y(t-1) ... -y(t-na),  u_1(t-nk_1) ... u_1(t-nk_1-nb_1+1),  ...,  u_nu(...)]
+
+so that ``y(t) = phi(t) theta + e(t)`` with ``theta = [a_1..a_na, b_1 (input 1), ..., b_nu]``.
+Each record contributes the rows ``t = n_start .. N_r - 1`` (``n_start`` at least the maximal
+lag, so that no row reaches before the start of its record); rows of several records are stacked
+and never mix samples of two records. Matrices are built column by column from slices (no loop
+over samples) into one Fortran-ordered float64 array, ready for an in-place LAPACK QR.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from sysdiag.data import IOData
+from sysdiag.errors import ConfigError, InputDataError
+
+#: One record for a MISO block: the output (N,) and the inputs (N, nu).
+Record = tuple[np.ndarray, np.ndarray]
+
+
+def per_input(value: int | Sequence[int] | None, n_inputs: int, default: int, name: str) -> list:
+    """Expand an order given as one integer (all inputs) or a per-input list.
+
+    Parameters
+    ----------
+    value : int, list of int or None
+        The configured order; None gives `default` for every input.
+    n_inputs : int
+        Number of inputs.
+    default : int
+        Value used when `value` is None.
+    name : str
+        Config field name, for the error message.
+
+    Returns
+    -------
+    list of int
+        One entry per input.
+
+    Raises
+    ------
+    ConfigError
+        A list whose length is not the number of inputs, or a negative entry.
+    """
+    if value is None:
+        out = [int(default)] * n_inputs
+    elif isinstance(value, int | np.integer):
+        out = [int(value)] * n_inputs
+    else:
+        out = [int(v) for v in value]
+        if len(out) != n_inputs:
+            raise ConfigError(
+                f"identify.{name} has {len(out)} entries but the data have {n_inputs} inputs",
+                hint=f"give one integer for all inputs or one entry per input for {name}",
+            )
+    if any(v < 0 for v in out):
+        raise ConfigError(f"identify.{name} must be >= 0, got {out}")
+    return out
+
+
+def max_lag(na: int, nb: Sequence[int], nk: Sequence[int]) -> int:
+    """Largest lag in the regressor: ``max(na, nk_j + nb_j - 1)`` over inputs with ``nb_j > 0``.
+
+    Parameters
+    ----------
+    na : int
+        Number of output lags.
+    nb, nk : sequence of int
+        Number of input coefficients and input delay, per input.
+
+    Returns
+    -------
+    int
+        The first sample index whose regressor lies entirely inside the record.
+    """
+    lags = [k + b - 1 for b, k in zip(nb, nk, strict=True) if b > 0]
+    return max([int(na), *lags, 0])
+
+
+def n_columns(na: int, nb: Sequence[int]) -> int:
+    """Number of parameters ``na + sum(nb)`` of a MISO ARX block."""
+    return int(na) + int(sum(nb))
+
+
+def as_records(datas: IOData | Sequence[IOData]) -> list[IOData]:
+    """Normalise one record or a list of records, checking they are compatible.
+
+    Parameters
+    ----------
+    datas : IOData or sequence of IOData
+        The estimation data (several records = multi-experiment data).
+
+    Returns
+    -------
+    list of IOData
+        At least one record, all with the same channels count and sample time.
+
+    Raises
+    ------
+    InputDataError
+        No record, no input or no output channel, records with different channel counts or
+        sample times, or non-finite samples.
+    """
+    records = [datas] if isinstance(datas, IOData) else list(datas)
+    if not records:
+        raise InputDataError("no data record given to the estimator")
+    first = records[0]
+    if first.y.shape[1] == 0:
+        raise InputDataError(
+            "the dataset has no output channel", hint="mark at least one column as an output"
+        )
+    if first.u.shape[1] == 0:
+        raise InputDataError(
+            "the dataset has no input channel",
+            hint="mark at least one column as an input (the estimators need an input)",
+        )
+    for i, rec in enumerate(records):
+        if rec.u.shape[1] != first.u.shape[1] or rec.y.shape[1] != first.y.shape[1]:
+            raise InputDataError(
+                f"record {i} has {rec.u.shape[1]} inputs and {rec.y.shape[1]} outputs; "
+                f"record 0 has {first.u.shape[1]} and {first.y.shape[1]}"
+            )
+        if not np.isclose(rec.ts, first.ts, rtol=1e-9, atol=0.0):
+            raise InputDataError(f"record {i} has sample time {rec.ts} s, record 0 {first.ts} s")
+    return records
+
+
+def output_records(records: Sequence[IOData], output: int) -> list[Record]:
+    """The ``(y_i, u)`` arrays of output `output` from every record (views, no copies)."""
+    return [(rec.y[:, output], rec.u) for rec in records]
+
+
+def usable_rows(records: Sequence[Record], n_start: int) -> int:
+    """Number of regressor rows: ``sum(max(N_r - n_start, 0))`` over the records."""
+    return int(sum(max(y.shape[0] - n_start, 0) for y, _ in records))
+
+
+def arx_regressor(
+    records: Sequence[Record],
+    na: int,
+    nb: Sequence[int],
+    nk: Sequence[int],
+    *,
+    n_start: int | None = None,
+    with_target: bool = True,
+    extra_rows: int = 0,
+) -> np.ndarray:
+    """Stacked ARX regressor ``[Phi | y]`` of one output, Fortran-ordered float64.
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        Per record the output ``y`` (N,) and the inputs ``u`` (N, nu).
+    na : int
+        Number of output lags (columns ``-y(t-1) .. -y(t-na)``).
+    nb, nk : sequence of int
+        Per input the number of coefficients and the delay (columns ``u_j(t-nk_j) ..
+        u_j(t-nk_j-nb_j+1)``).
+    n_start : int, optional
+        First sample of each record used as a row; at least (and by default) :func:`max_lag`.
+        A larger value gives a common sample range to models of different orders.
+    with_target : bool, optional
+        Append ``y(t)`` as the last column (default True).
+    extra_rows : int, optional
+        Zero rows appended at the bottom (room for regularisation rows).
+
+    Returns
+    -------
+    ndarray, shape (M + extra_rows, d + with_target)
+        ``M = sum(N_r - n_start)`` rows and ``d = na + sum(nb)`` regressor columns.
+
+    Raises
+    ------
+    ValueError
+        `n_start` below the maximal lag, or per-input lists of the wrong length.
+    """
+    nu = records[0][1].shape[1] if records else 0
+    if len(nb) != nu or len(nk) != nu:
+        raise ValueError(f"nb and nk need {nu} entries (one per input)")
+    lag0 = max_lag(na, nb, nk)
+    n_start = lag0 if n_start is None else int(n_start)
+    if n_start < lag0:
+        raise ValueError(f"n_start = {n_start} is below the maximal lag {lag0}")
+    d = n_columns(na, nb)
+    m = usable_rows(records, n_start)
+    out = np.zeros((m + extra_rows, d + int(with_target)), dtype=np.float64, order="F")
+    r0 = 0
+    for y, u in records:
+        n = y.shape[0]
+        if n <= n_start:
+            continue
+        r1 = r0 + n - n_start
+        for i in range(1, na + 1):
+            np.negative(y[n_start - i : n - i], out=out[r0:r1, i - 1])
+        c = na
+        for j in range(nu):
+            for lag in range(nk[j], nk[j] + nb[j]):
+                out[r0:r1, c] = u[n_start - lag : n - lag, j]
+                c += 1
+        if with_target:
+            out[r0:r1, d] = y[n_start:n]
+        r0 = r1
+    return out
+
+
+def column_slices(na: int, nb: Sequence[int]) -> list[slice]:
+    """Column ranges of the regressor: ``[a-block, b-block of input 1, ...]``."""
+    out = [slice(0, na)]
+    c = na
+    for b in nb:
+        out.append(slice(c, c + b))
+        c += b
+    return out
+
+
+def input_lag_block(records: Sequence[Record], j: int, lags: Sequence[int], n_start: int):
+    """The lagged block ``[u_j(t - l) for l in lags]`` over the stacked rows (for diagnostics).
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        As in :func:`arx_regressor`.
+    j : int
+        Input index.
+    lags : sequence of int
+        Lags of the columns.
+    n_start : int
+        First sample of each record (at least ``max(lags)``).
+
+    Returns
+    -------
+    ndarray, shape (M, len(lags))
+    """
+    m = usable_rows(records, n_start)
+    out = np.empty((m, len(lags)), order="F")
+    r0 = 0
+    for y, u in records:
+        n = y.shape[0]
+        if n <= n_start:
+            continue
+        r1 = r0 + n - n_start
+        for c, lag in enumerate(lags):
+            out[r0:r1, c] = u[n_start - lag : n - lag, j]
+        r0 = r1
+    return out
+
+
+def numerical_rank(matrix: np.ndarray, rtol: float | None = None) -> int:
+    """Rank of a (column-scaled) matrix from its singular values.
+
+    Columns are scaled to unit norm first (so that units do not matter); a singular value
+    counts when it exceeds ``rtol * s_max`` with ``rtol = max(shape) * eps`` by default (at
+    least ``1e-12``). An all-zero column counts as rank deficiency.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (m, n)
+        A regressor block or its triangular factor.
+    rtol : float, optional
+        Relative threshold.
+
+    Returns
+    -------
+    int
+    """
+    a = np.asarray(matrix, dtype=float)
+    if a.size == 0:
+        return 0
+    norms = np.linalg.norm(a, axis=0)
+    nz = norms > 0
+    if not np.any(nz):
+        return 0
+    a = a[:, nz] / norms[nz]
+    if a.shape[0] > 4 * a.shape[1]:
+        a = np.linalg.qr(a, mode="r")
+    s = np.linalg.svd(a, compute_uv=False)
+    tol = max(max(matrix.shape) * np.finfo(float).eps, 1e-12) if rtol is None else rtol
+    return int(np.sum(s > tol * s[0]))
