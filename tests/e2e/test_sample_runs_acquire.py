@@ -25,6 +25,7 @@ def _acquire(capsys, *args):
     code = run(["acquire", *map(str, args), "--json"])
     captured = capsys.readouterr()
     assert code == 0, captured.err
+    assert captured.err == ""  # no progress bar or log when stderr is not a terminal
     return json.loads(captured.out)
 
 
@@ -132,8 +133,9 @@ def test_envelope_records_config_and_seed(capsys, tmp_path, configs_dir):
     assert env["inputs"][0]["path"].endswith("nozzle.yaml") and env["inputs"][0]["sha256"]
 
 
-def test_signal_only_prbs(capsys, tmp_path):
-    out = tmp_path / "prbs.csv"
+@pytest.mark.parametrize("suffix", [".csv", ".h5"])
+def test_signal_only_prbs(capsys, tmp_path, suffix):
+    out = tmp_path / f"prbs{suffix}"
     payload = _acquire(
         capsys,
         "--signal",
