@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import os
 import sys
-import termios
-import threading
 import time
-import tty
 
 import numpy as np
 import pytest
@@ -22,50 +18,6 @@ pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="needs a POSIX p
 TS = 0.01
 TIMEOUT = 0.3  # s without a line before the stream gives up
 EXACT = 1e-12
-
-
-OPEN_WAIT = 5.0  # s the device side waits for the port to be opened
-FLUSH_GRACE = 0.05  # s after the open: pyserial flushes the input buffer when it opens a port
-
-
-def wait_until_opened(slave: int) -> None:
-    """Block until pyserial has configured the port (its speed changes from B9600)."""
-    deadline = time.monotonic() + OPEN_WAIT
-    while time.monotonic() < deadline:
-        if termios.tcgetattr(slave)[4] != termios.B9600:
-            time.sleep(FLUSH_GRACE)
-            return
-        time.sleep(0.005)
-
-
-@pytest.fixture
-def pty_port():
-    """(port path, writer) where writer(lines) sends lines from the device side in a thread,
-    starting once the port has been opened (as a device that is already streaming would)."""
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    attrs = termios.tcgetattr(slave)
-    attrs[4] = attrs[5] = termios.B9600
-    termios.tcsetattr(slave, termios.TCSANOW, attrs)
-    threads: list[threading.Thread] = []
-
-    def writer(lines: list[str], pause: float = 0.0) -> None:
-        def run():
-            wait_until_opened(slave)
-            for line in lines:
-                os.write(master, line.encode())
-                if pause:
-                    time.sleep(pause)
-
-        th = threading.Thread(target=run, daemon=True)
-        th.start()
-        threads.append(th)
-
-    yield os.ttyname(slave), writer
-    for th in threads:
-        th.join(timeout=5)
-    os.close(slave)
-    os.close(master)
 
 
 def lines_for(n: int, t0: float = 0.0) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray]:

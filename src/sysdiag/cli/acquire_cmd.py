@@ -22,7 +22,7 @@ from sysdiag.cli.options import Output, config_options, output_options
     "--from",
     "from_path",
     type=click.Path(dir_okay=False),
-    help="Import a recording (CSV, HDF5, MAT, TDMS, LVM).",
+    help="Import a recording (CSV or headerless text, HDF5, MAT, TDMS, LVM, NPY).",
 )
 @click.option(
     "--input",
@@ -43,7 +43,7 @@ from sysdiag.cli.options import Output, config_options, output_options
 @click.option(
     "--format",
     "file_format",
-    type=click.Choice(["auto", "csv", "hdf5", "mat", "tdms", "lvm"]),
+    type=click.Choice(["auto", "csv", "hdf5", "mat", "tdms", "lvm", "npy"]),
     help="Format of the imported file (default: from its suffix).",
 )
 @click.option(
@@ -105,8 +105,12 @@ def acquire(
     $ sysdiag acquire -c configs/nozzle.yaml -o runs/nozzle/data.h5
     A validation record from a named experiment:
     $ sysdiag acquire -c configs/trms.yaml -e validation_3211 -o runs/trms/valid_3211.h5
-    Import a CSV with flags alone:
+    Import a CSV with flags alone, or a headerless text file by column index:
     $ sysdiag acquire --from rec.csv --input force_N --output accel_m_s2 --ts 0.002 -o data.h5
+    $ sysdiag acquire --from dryer.dat --input 0 --output 1 --ts 0.08 -o dryer.h5
+    A row of a 2-D MATLAB variable (the F-16 ground vibration test):
+    $ sysdiag acquire --from F16Data_SineSw_Level1.mat --input Force --output Acceleration:0 \
+          -o f16.h5
     An excitation only, for a signal generator:
     $ sysdiag acquire --signal prbs --ts 0.01 --duration 20 -o prbs.csv
     Stream a microcontroller's 't,u,y' lines for 10 s:
