@@ -242,6 +242,12 @@ class DatasetReader:
         elif suffix in CSV_SUFFIXES:
             self._open_csv()
         else:
+            kind = _json_artifact_kind(self.path)
+            if kind:
+                raise InputDataError(
+                    f"{path}: is a {kind} artifact, expected a dataset",
+                    hint="a dataset comes from `sysdiag acquire`",
+                )
             raise InputDataError(f"{path}: not a dataset file (expected .h5, .hdf5 or .csv)")
 
     # -- HDF5 ---------------------------------------------------------------------------------
@@ -383,6 +389,16 @@ class DatasetReader:
 def read_dataset(path) -> IOData:
     """Read a dataset artifact (CSV or HDF5) into memory, refusing other kinds."""
     return DatasetReader(path).read()
+
+
+def _json_artifact_kind(path) -> str | None:
+    """The ``kind`` of a JSON artifact's envelope, or None when the file is not one."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            payload = json.loads(fh.read(1 << 22))
+        return str(payload["envelope"]["kind"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _trailing_meta_line(path, tail_bytes: int = 1 << 16) -> str | None:

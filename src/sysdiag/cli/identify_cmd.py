@@ -9,16 +9,18 @@ from sysdiag.cli.options import Output, config_options, output_options
 STRUCTURE_CHOICES = ["arx", "armax", "oe", "bj", "poly", "iv", "n4sid", "moesp", "rls"]
 
 
-def _orders(value: str | None):
+def _orders(flag: str, value: str | None):
     """``"2"`` -> 2, ``"2,3"`` -> [2, 3] (one entry per input)."""
     if value is None:
         return None
-    parts = [p.strip() for p in value.split(",") if p.strip()]
+    parts = [p.strip() for p in value.split(",")]
     try:
         nums = [int(p) for p in parts]
     except ValueError as exc:
-        raise click.BadParameter(
-            f"'{value}' is not an integer or a comma list of integers"
+        from sysdiag.errors import UsageError
+
+        raise UsageError(
+            f"--{flag}: '{value}' is not an integer or a comma list of integers (one per input)"
         ) from exc
     return nums[0] if len(nums) == 1 else nums
 
@@ -105,7 +107,7 @@ def identify(
     if structure:
         flags.append(f"identify.structure={structure}")
     for key, value in (("na", na), ("nb", nb), ("nc", nc), ("nd", nd), ("nf", nf), ("nk", nk)):
-        parsed = _orders(value)
+        parsed = _orders(key, value)
         if parsed is not None:
             flags.append(f"identify.{key}={json.dumps(parsed)}")
     if order is not None:
