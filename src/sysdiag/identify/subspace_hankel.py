@@ -20,15 +20,27 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from scipy import linalg
 
 #: Hankel columns per chunk of the sequential QR update (memory ~ chunk * 2s(m+l) * 8 bytes).
-CHUNK_COLUMNS = 10_000
+CHUNK_COLUMNS = 2048
 
 
 def hankel_columns(n_samples: int, s: int) -> int:
-    """Number of Hankel columns (windows of ``2s`` samples) in a record of `n_samples`."""
+    """Number of Hankel columns (windows of ``2s`` samples) in a record.
+
+    Parameters
+    ----------
+    n_samples : int
+        Record length ``N``.
+    s : int
+        Block rows.
+
+    Returns
+    -------
+    int
+        ``max(N - 2s + 1, 0)``.
+    """
     return max(int(n_samples) - 2 * int(s) + 1, 0)
 
 
@@ -49,14 +61,22 @@ def hankel_chunk(u: np.ndarray, y: np.ndarray, s: int, start: int, stop: int) ->
     ndarray
         Row ``k`` is column ``start + k`` of ``H`` in the order ``[U_f, U_p, Y_p, Y_f]``.
     """
-    nc = stop - start
-    m, l = u.shape[1], y.shape[1]
-    wu = sliding_window_view(u[start : stop + 2 * s - 1], 2 * s, axis=0)  # (nc, m, 2s)
-    wy = sliding_window_view(y[start : stop + 2 * s - 1], 2 * s, axis=0)
-    wu = wu.transpose(0, 2, 1).reshape(nc, 2 * s * m)  # time-major: u(t), u(t+1), ...
-    wy = wy.transpose(0, 2, 1).reshape(nc, 2 * s * l)
-    ms = m * s
-    return np.hstack([wu[:, ms:], wu[:, :ms], wy[:, : l * s], wy[:, l * s :]])
+    out = np.empty((stop - start, 2 * s * (u.shape[1] + y.shape[1])), order="F")
+    _fill(out, u, y, s, start, stop - start)
+    return out
+
+
+def _fill(out: np.ndarray, u: np.ndarray, y: np.ndarray, s: int, start: int, nc: int) -> None:
+    """Write Hankel columns ``start .. start+nc-1`` (transposed) into the rows of `out`."""
+    m, l = u.shape[1], y.shape[1]  # noqa: E741
+    col = 0
+    for sig, width, offsets in ((u, m, range(s, 2 * s)), (u, m, range(s)), (y, l, range(s))):
+        for i in offsets:
+            out[:nc, col : col + width] = sig[start + i : start + i + nc]
+            col += width
+    for i in range(s, 2 * s):
+        out[:nc, col : col + l] = y[start + i : start + i + nc]
+        col += l
 
 
 def hankel_matrix(records: Sequence[tuple[np.ndarray, np.ndarray]], s: int) -> np.ndarray:
@@ -104,20 +124,28 @@ def r_factor(
     n_columns : int
         Number of Hankel columns ``sum_k (N_k - 2s + 1)``.
     """
-    m, l = records[0][0].shape[1], records[0][1].shape[1]
+    m, l = records[0][0].shape[1], records[0][1].shape[1]  # noqa: E741
     nr = 2 * s * (m + l)
     chunk = max(int(chunk_columns), 1)
     total = sum(hankel_columns(len(u), s) for u, _ in records)
-    r = np.zeros((nr, nr))
+    # In-place Householder QR (LAPACK geqrf) of [R; H_chunk^T] held in one Fortran buffer.
+    buf = np.zeros((nr + min(chunk, max(total, 1)), nr), order="F")
+    geqrf = linalg.get_lapack_funcs("geqrf", (buf,))
+    lwork = int(geqrf(buf, lwork=-1)[2][0])
     done = 0
     for u, y in records:
         ncol = hankel_columns(len(u), s)
         for start in range(0, ncol, chunk):
-            stop = min(start + chunk, ncol)
-            stacked = np.vstack([r, hankel_chunk(u, y, s, start, stop)])
-            r = linalg.qr(stacked, mode="r", overwrite_a=True, check_finite=False)[0][:nr]
-            done += stop - start
+            nc = min(chunk, ncol - start)
+            _fill(buf[nr:], u, y, s, start, nc)
+            # a short last chunk is a row slice: geqrf then works on a copy, which is fine
+            qr, _, _, info = geqrf(buf[: nr + nc], lwork=lwork, overwrite_a=1)
+            if info != 0:  # pragma: no cover - LAPACK argument error
+                raise RuntimeError(f"geqrf failed with info = {info}")
+            buf[:nr] = np.triu(qr[:nr])
+            done += nc
             if progress is not None:
                 progress(done, total)
+    r = buf[:nr].copy()
     sign = np.where(np.diag(r) < 0, -1.0, 1.0)
-    return np.triu(r * sign[:, None]), total
+    return r * sign[:, None], total
