@@ -54,3 +54,10 @@ acquire:
       seed: 5
       faults:
         - {kind: sensor_bias, value_rms_fraction: 0.05}
+
+identify:
+  # Output-error model: the ZOH image of 1 / (m s^2 + c s + k) is exactly OE(nb=2, nf=2, nk=1).
+  structure: oe
+  nb: 2
+  nf: 2
+  nk: 1

@@ -54,3 +54,11 @@ acquire:
       seed: 5
       faults:
         - {kind: sensor_bias, value_rms_fraction: 0.05}
+
+identify:
+  # Output-error model: the ZOH image of s^2 / (m s^2 + c s + k) is biproper and second order,
+  # so B has 3 coefficients from lag 0 and F has order 2.
+  structure: oe
+  nb: 3
+  nf: 2
+  nk: 0

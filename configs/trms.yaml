@@ -51,3 +51,11 @@ acquire:
       seed: 14
       faults:
         - {kind: actuator_gain, change: -0.05, at: 0}
+
+identify:
+  # ARMAX(4,4,1,1) as in the paper (section 5.3), estimated by the prediction-error method.
+  structure: armax
+  na: 4
+  nb: 4
+  nc: 1
+  nk: 1

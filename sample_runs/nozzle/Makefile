@@ -6,8 +6,8 @@ CONFIG  := $(ROOT)/configs/nozzle.yaml
 CONFIG_X := $(ROOT)/configs/nozzle-displacement.yaml
 RUNS    := runs
 
-.PHONY: all acquire clean
-all: acquire
+.PHONY: all acquire identify clean
+all: acquire identify
 
 acquire: $(RUNS)/data.h5 $(RUNS)/valid.h5 $(RUNS)/pulse.csv $(RUNS)/today.h5 $(RUNS)/data_disp.h5
 
@@ -28,6 +28,14 @@ $(RUNS)/today.h5: $(CONFIG) | $(RUNS)
 
 $(RUNS)/data_disp.h5: $(CONFIG_X) | $(RUNS)
 	$(SYSDIAG) acquire -c $(CONFIG_X) -e estimation -o $@
+
+identify: $(RUNS)/model.json $(RUNS)/model_disp.json
+
+$(RUNS)/model.json: $(RUNS)/data.h5 $(CONFIG)
+	$(SYSDIAG) identify $(RUNS)/data.h5 -c $(CONFIG) -o $@ --export $(RUNS)/model.mat
+
+$(RUNS)/model_disp.json: $(RUNS)/data_disp.h5 $(CONFIG_X)
+	$(SYSDIAG) identify $(RUNS)/data_disp.h5 -c $(CONFIG_X) -o $@
 
 clean:
 	rm -rf $(RUNS)

@@ -5,8 +5,8 @@ SYSDIAG ?= $(shell command -v sysdiag 2>/dev/null || echo $(ROOT)/.venv/bin/sysd
 CONFIG  := $(ROOT)/configs/trms.yaml
 RUNS    := runs
 
-.PHONY: all acquire clean
-all: acquire
+.PHONY: all acquire identify clean
+all: acquire identify
 
 acquire: $(RUNS)/estimation.h5 $(RUNS)/valid_3211.h5 $(RUNS)/valid_doublet.h5
 
@@ -21,6 +21,16 @@ $(RUNS)/valid_3211.h5: $(CONFIG) | $(RUNS)
 
 $(RUNS)/valid_doublet.h5: $(CONFIG) | $(RUNS)
 	$(SYSDIAG) acquire -c $(CONFIG) -e validation_doublet -o $@
+
+identify: $(RUNS)/model.json $(RUNS)/model_arx.json
+
+$(RUNS)/model.json: $(RUNS)/estimation.h5 $(CONFIG)
+	$(SYSDIAG) identify $(RUNS)/estimation.h5 -c $(CONFIG) -o $@
+
+# The paper's first candidate, for comparison: ARX(2,2,1) is biased by the coloured noise.
+$(RUNS)/model_arx.json: $(RUNS)/estimation.h5 $(CONFIG)
+	$(SYSDIAG) identify $(RUNS)/estimation.h5 -c $(CONFIG) --structure arx --na 2 --nb 2 --nc 0 \
+	    --nk 1 -o $@
 
 clean:
 	rm -rf $(RUNS)

@@ -8,7 +8,10 @@ so that ``y(t) = phi(t) theta + e(t)`` with ``theta = [a_1..a_na, b_1 (input 1),
 Each record contributes the rows ``t = n_start .. N_r - 1`` (``n_start`` at least the maximal
 lag, so that no row reaches before the start of its record); rows of several records are stacked
 and never mix samples of two records. Matrices are built column by column from slices (no loop
-over samples) into one Fortran-ordered float64 array, ready for an in-place LAPACK QR.
+over samples) into Fortran-ordered float64 arrays, ready for an in-place LAPACK QR.
+
+The module also diagnoses why a regressor cannot be used: too few samples, non-finite data, or
+rank deficiency (an input not persistently exciting of the order the model needs).
 """
 
 from __future__ import annotations
@@ -18,7 +21,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from sysdiag.data import IOData
-from sysdiag.errors import ConfigError, InputDataError
+from sysdiag.errors import ConfigError, EstimationError, InputDataError
+
+_EPS = np.finfo(float).eps
+#: Smallest relative singular value threshold of :func:`numerical_rank`.
+RANK_RTOL_FLOOR = 1e-12
 
 #: One record for a MISO block: the output (N,) and the inputs (N, nu).
 Record = tuple[np.ndarray, np.ndarray]
@@ -105,7 +112,7 @@ def as_records(datas: IOData | Sequence[IOData]) -> list[IOData]:
     ------
     InputDataError
         No record, no input or no output channel, records with different channel counts or
-        sample times, or non-finite samples.
+        sample times. (Non-finite samples are found later, from the factorisation.)
     """
     records = [datas] if isinstance(datas, IOData) else list(datas)
     if not records:
@@ -195,18 +202,37 @@ def arx_regressor(
         n = y.shape[0]
         if n <= n_start:
             continue
-        r1 = r0 + n - n_start
-        for i in range(1, na + 1):
-            np.negative(y[n_start - i : n - i], out=out[r0:r1, i - 1])
-        c = na
-        for j in range(nu):
-            for lag in range(nk[j], nk[j] + nb[j]):
-                out[r0:r1, c] = u[n_start - lag : n - lag, j]
-                c += 1
-        if with_target:
-            out[r0:r1, d] = y[n_start:n]
-        r0 = r1
+        fill_rows(out[r0 : r0 + n - n_start], y, u, na, nb, nk, n_start, n, with_target)
+        r0 += n - n_start
     return out
+
+
+def fill_rows(out, y, u, na, nb, nk, t0: int, t1: int, with_target: bool = True) -> None:
+    """Write the regressor rows ``t = t0 .. t1-1`` of one record into ``out`` (column slices).
+
+    Parameters
+    ----------
+    out : ndarray, shape (>= t1 - t0, d + with_target)
+        Destination (its first ``t1 - t0`` rows are written).
+    y, u : ndarray
+        The record's output (N,) and inputs (N, nu).
+    na, nb, nk
+        Orders as in :func:`arx_regressor`.
+    t0, t1 : int
+        Sample range, ``t0 >=`` :func:`max_lag`.
+    with_target : bool, optional
+        Also write ``y(t)`` in column ``d``.
+    """
+    m = t1 - t0
+    for i in range(1, na + 1):
+        np.negative(y[t0 - i : t1 - i], out=out[:m, i - 1])
+    c = na
+    for j in range(len(nb)):
+        for lag in range(nk[j], nk[j] + nb[j]):
+            out[:m, c] = u[t0 - lag : t1 - lag, j]
+            c += 1
+    if with_target:
+        out[:m, c] = y[t0:t1]
 
 
 def column_slices(na: int, nb: Sequence[int]) -> list[slice]:
@@ -255,8 +281,8 @@ def numerical_rank(matrix: np.ndarray, rtol: float | None = None) -> int:
     """Rank of a (column-scaled) matrix from its singular values.
 
     Columns are scaled to unit norm first (so that units do not matter); a singular value
-    counts when it exceeds ``rtol * s_max`` with ``rtol = max(shape) * eps`` by default (at
-    least ``1e-12``). An all-zero column counts as rank deficiency.
+    counts when it exceeds ``rtol * s_max`` with ``rtol = max(shape) * eps`` by default, never
+    below ``RANK_RTOL_FLOOR``. An all-zero column counts as rank deficiency.
 
     Parameters
     ----------
@@ -280,5 +306,92 @@ def numerical_rank(matrix: np.ndarray, rtol: float | None = None) -> int:
     if a.shape[0] > 4 * a.shape[1]:
         a = np.linalg.qr(a, mode="r")
     s = np.linalg.svd(a, compute_uv=False)
-    tol = max(max(matrix.shape) * np.finfo(float).eps, 1e-12) if rtol is None else rtol
+    tol = max(max(matrix.shape) * _EPS if rtol is None else rtol, RANK_RTOL_FLOOR)
     return int(np.sum(s > tol * s[0]))
+
+
+def _orders_text(na: int, nb: Sequence[int], nk: Sequence[int]) -> str:
+    one = len(set(nb)) == 1 and len(set(nk)) == 1
+    return f"ARX(na={na}, nb={nb[0] if one else nb}, nk={nk[0] if one else nk})"
+
+
+def check_sample_count(records: Sequence[Record], na, nb, nk, n_start: int) -> int:
+    """Usable rows, or :class:`EstimationError` when they do not exceed the parameter count."""
+    d = n_columns(na, nb)
+    m = usable_rows(records, n_start)
+    if m <= d:
+        total = sum(y.shape[0] for y, _ in records)
+        raise EstimationError(
+            f"{_orders_text(na, nb, nk)} has {d} parameters per output and needs at least "
+            f"{d + 1} usable samples ({n_start + d + 1} samples in one record, whose first "
+            f"{n_start} only feed the regressor); the data give {m} usable of {total} samples "
+            f"in {len(records)} record(s)",
+            hint="use a longer record or lower orders",
+        )
+    return m
+
+
+def check_finite(records: Sequence[Record], names: Sequence[str]) -> None:
+    """Raise :class:`InputDataError` naming the first record and channel with NaN or inf."""
+    for r, (y, u) in enumerate(records):
+        if not np.all(np.isfinite(y)):
+            raise InputDataError(f"record {r}: output '{names[0]}' has NaN or infinite samples")
+        bad = np.flatnonzero(~np.all(np.isfinite(u), axis=0))
+        if bad.size:
+            raise InputDataError(
+                f"record {r}: input '{names[1 + bad[0]]}' has NaN or infinite samples",
+                hint="repair or cut the record (sysdiag acquire repairs gaps)",
+            )
+
+
+def diagnose_rank(records, na, nb, nk, n_start, r, names: Sequence[str]) -> None:
+    """Raise an :class:`EstimationError` naming why the regressor with factor ``r`` is singular.
+
+    Checks, in order: each input's own lagged block (its numerical rank is the persistent
+    excitation order found, ``nb_j`` the order needed), the output's lagged block, each input's
+    excitation order ``na + nb_j`` (needed with noise-free data), and otherwise reports the
+    rank of the whole regressor.
+    """
+    d = r.shape[1]
+    m = usable_rows(records, n_start)
+    rtol = max(m, d) * _EPS
+    cols = column_slices(na, nb)
+    for j, sl in enumerate(cols[1:]):
+        if nb[j] == 0:
+            continue
+        found = numerical_rank(r[:, sl], rtol)
+        if found < nb[j]:
+            raise EstimationError(
+                f"input '{names[1 + j]}' is not persistently exciting of order {nb[j]} (needed "
+                f"by nb = {nb[j]}): its lagged block has numerical rank {found}, i.e. it is "
+                f"persistently exciting of order {found}",
+                hint="use a richer excitation (PRBS, random noise, multisine with more lines) "
+                "or lower nb",
+            )
+    if na and numerical_rank(r[:, cols[0]], rtol) < na:
+        raise EstimationError(
+            f"output '{names[0]}' is constant or too regular for na = {na}: its lagged block "
+            f"has numerical rank {numerical_rank(r[:, cols[0]], rtol)}",
+            hint="check the output channel, or lower na",
+        )
+    for j in range(len(nb)):
+        need = na + nb[j]
+        if nb[j] == 0 or need <= nb[j]:
+            continue
+        start = max(n_start, need - 1)
+        found = numerical_rank(input_lag_block(records, j, range(need), start), rtol)
+        if found < need:
+            raise EstimationError(
+                f"input '{names[1 + j]}' is persistently exciting of order {found} only; "
+                f"{_orders_text(na, nb, nk)} needs order na + nb = {need} (the regressor is "
+                "singular: noise-free data and too few frequencies in the input)",
+                hint="use a richer excitation or lower orders",
+            )
+    rank = numerical_rank(r, rtol)
+    raise EstimationError(
+        f"the {_orders_text(na, nb, nk)} regressor of output '{names[0]}' is rank deficient "
+        f"(numerical rank {rank} of {d} columns): some regressors are linear combinations of "
+        "others",
+        hint="lower the orders (noise-free data of a lower-order system), or remove inputs "
+        "that duplicate each other",
+    )

@@ -1,0 +1,483 @@
+"""ARX estimation by least squares through an in-place QR factorisation of ``[Phi | y]``.
+
+For each output ``i`` the MISO block ``A_i(q) y_i(t) = sum_j B_ij(q) q^-nk_j u_j(t) + e_i(t)`` is
+fitted by minimising ``||y - Phi theta||^2 + ridge ||theta||^2``. The augmented matrix
+``[Phi | y]`` (plus ``sqrt(ridge) I`` rows) is triangularised once (LAPACK ``geqrf`` in place,
+never the normal equations): its triangular factor ``R`` gives the estimate, the loss and the
+parameter covariance ``sigma^2 R^-1 R^-T``. The same factor serves every sub-model made of a
+subset of its columns (:func:`arx_qr_grid`, used by order selection).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from scipy import signal
+
+from sysdiag.data import IOData
+from sysdiag.errors import ConfigError
+from sysdiag.identify.config import IdentifyConfig
+from sysdiag.identify.criteria import information_criteria, nrmse_fit
+from sysdiag.identify.regressors import (
+    Record,
+    as_records,
+    check_finite,
+    check_sample_count,
+    diagnose_rank,
+    fill_rows,
+    max_lag,
+    n_columns,
+    numerical_rank,
+    output_records,
+    per_input,
+)
+from sysdiag.model import Model, PolyBlock
+
+DEFAULT_NA = 2
+DEFAULT_NB = 2
+DEFAULT_NK = 1
+#: Size of one row block of the streamed QR (cache-sized).
+BLOCK_BYTES = 1 << 21
+_EPS = np.finfo(float).eps
+
+
+@dataclass
+class BlockFit:
+    """Least-squares fit of one MISO block (one output).
+
+    Attributes
+    ----------
+    theta : ndarray, shape (d,)
+        ``[a_1..a_na, b_1 .., b_nu]``.
+    unscaled_cov : ndarray, shape (d, d)
+        ``R^-1 R^-T`` (``(Phi^T Phi + ridge I)^-1``); times ``sigma2`` the covariance.
+    residuals : ndarray, shape (M,)
+        One-step prediction errors over the stacked rows.
+    target : ndarray, shape (M,)
+        The output samples the rows predict (``y(t)``, ``t >= n_start`` of every record).
+    sigma2 : float
+        ``SSE / (M - d)``.
+    condition : float
+        Condition number of the column-scaled regressor.
+    """
+
+    theta: np.ndarray
+    unscaled_cov: np.ndarray
+    residuals: np.ndarray
+    target: np.ndarray
+    sigma2: float
+    condition: float
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """``sigma2 * R^-1 R^-T``."""
+        return self.sigma2 * self.unscaled_cov
+
+
+def qr_triangle(aug: np.ndarray) -> np.ndarray:
+    """Upper-triangular factor of a tall matrix, computed in place (the input is destroyed).
+
+    Parameters
+    ----------
+    aug : ndarray, shape (m, n), m >= n
+        Fortran-ordered float64 for the factorisation to reuse its memory.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        ``R`` with ``aug = Q R`` (signs as LAPACK returns them).
+    """
+    (_, _), r = sla.qr(aug, mode="raw", overwrite_a=True, check_finite=False)
+    return r
+
+
+def arx_triangle(
+    records: Sequence[Record],
+    na: int,
+    nb: Sequence[int],
+    nk: Sequence[int],
+    n_start: int,
+    ridge: float = 0.0,
+    block_bytes: int = BLOCK_BYTES,
+) -> np.ndarray:
+    """Triangular factor ``R`` of ``[Phi | y]`` (with ``sqrt(ridge) I`` rows), streamed.
+
+    The regressor is never held whole: blocks of rows (about `block_bytes` each, inside one
+    record) are written below the current ``R`` and the stack is re-triangularised in place
+    (Householder QR, as stable as one QR of the full matrix; cache-sized blocks make it
+    faster and the memory use independent of the record length).
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        Per record the output (N,) and inputs (N, nu).
+    na, nb, nk
+        Orders (``nb``, ``nk`` per input).
+    n_start : int
+        First sample of each record (at least the maximal lag).
+    ridge : float, optional
+        Tikhonov weight.
+    block_bytes : int, optional
+        Size of one row block.
+
+    Returns
+    -------
+    ndarray, shape (k, d + 1)
+        Upper triangular, ``k = min(rows, d + 1)``; ``R^T R = [Phi | y]^T [Phi | y]`` (+ ridge).
+    """
+    d = n_columns(na, nb)
+    width = d + 1
+    rows = max(4 * width, block_bytes // (8 * width))
+    buf = np.empty((rows + width, width), order="F")
+    top = 0
+    for y, u in records:
+        n = y.shape[0]
+        t = n_start
+        while t < n:
+            t1 = min(n, t + rows + width - top)
+            fill_rows(buf[top:], y, u, na, nb, nk, t, t1)
+            k = top + t1 - t
+            block = buf if k == buf.shape[0] else buf[:k]
+            r = qr_triangle(block)
+            top = r.shape[0]
+            buf[:top] = r
+            t = t1
+    if ridge > 0:
+        buf[top : top + d] = 0.0
+        buf[top + np.arange(d), np.arange(d)] = np.sqrt(ridge)
+        r = qr_triangle(buf[: top + d])
+        top = r.shape[0]
+        buf[:top] = r
+    return np.triu(buf[:top])
+
+
+def split_triangle(r_aug: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``theta`` and its ``R`` from the factor of ``[Phi | y]`` (``R theta = R[:d, d]``)."""
+    d = r_aug.shape[1] - 1
+    r = r_aug[:d, :d]
+    return sla.solve_triangular(r, r_aug[:d, d], check_finite=False), r
+
+
+def scaled_condition(r: np.ndarray) -> float:
+    """2-norm condition number of ``R`` with unit-norm columns (units do not matter)."""
+    if r.size == 0:
+        return 1.0
+    norms = np.linalg.norm(r, axis=0)
+    if np.any(norms == 0):
+        return float("inf")
+    s = np.linalg.svd(r / norms, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+
+
+def arx_residuals(records: Sequence[Record], a_poly, b_polys, nk, n_start: int) -> np.ndarray:
+    """Equation errors ``A(q) y - sum_j B_j(q) q^-nk_j u_j`` over the stacked rows (FIR filters).
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        Per record the output (N,) and inputs (N, nu).
+    a_poly : array_like
+        ``[1, a_1, .., a_na]``.
+    b_polys : sequence of array_like
+        ``B_j`` per input (may be empty).
+    nk : sequence of int
+        Delay per input.
+    n_start : int
+        First sample of each record kept.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+    """
+    parts = []
+    for y, u in records:
+        if y.shape[0] <= n_start:
+            continue
+        e = signal.lfilter(np.asarray(a_poly, float), [1.0], y)
+        for j, (b, k) in enumerate(zip(b_polys, nk, strict=True)):
+            if len(b):
+                e -= signal.lfilter(np.concatenate([np.zeros(k), b]), [1.0], u[:, j])
+        parts.append(e[n_start:])
+    return np.concatenate(parts)
+
+
+def stacked_target(records: Sequence[Record], n_start: int) -> np.ndarray:
+    """``y(t)`` for ``t >= n_start`` of every record, stacked."""
+    return np.concatenate([y[n_start:] for y, _ in records if y.shape[0] > n_start])
+
+
+def fit_arx_block(
+    records: Sequence[Record],
+    na: int,
+    nb: Sequence[int],
+    nk: Sequence[int],
+    *,
+    ridge: float = 0.0,
+    n_start: int | None = None,
+    names: Sequence[str] | None = None,
+) -> BlockFit:
+    """Least-squares (optionally ridge) ARX fit of one output.
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        Per record the output (N,) and inputs (N, nu).
+    na : int
+        Output lags.
+    nb, nk : sequence of int
+        Per input: coefficient count and delay.
+    ridge : float, optional
+        Tikhonov weight ``lambda`` of ``lambda ||theta||^2`` (rows ``sqrt(lambda) I`` appended).
+    n_start : int, optional
+        First sample of each record used (default the maximal lag).
+    names : sequence of str, optional
+        Output name then input names, for messages.
+
+    Returns
+    -------
+    BlockFit
+
+    Raises
+    ------
+    EstimationError
+        Too few samples, or a rank-deficient regressor (without ridge).
+    InputDataError
+        Non-finite samples.
+    """
+    nu = len(nb)
+    names = list(names) if names else ["y", *(f"u{j + 1}" for j in range(nu))]
+    n_start = max_lag(na, nb, nk) if n_start is None else n_start
+    d = n_columns(na, nb)
+    m = check_sample_count(records, na, nb, nk, n_start)
+    r_aug = arx_triangle(records, na, nb, nk, n_start, ridge)
+    if not np.all(np.isfinite(r_aug)):
+        check_finite(records, names)
+    theta, r = split_triangle(r_aug)
+    if ridge == 0 and numerical_rank(r, max(m, d) * _EPS) < d:
+        diagnose_rank(records, na, nb, nk, n_start, r, names)
+    b_polys = np.split(theta[na:], np.cumsum(nb)[:-1]) if nu else []
+    e = arx_residuals(records, np.concatenate([[1.0], theta[:na]]), b_polys, nk, n_start)
+    rinv = sla.solve_triangular(r, np.eye(d), check_finite=False)
+    return BlockFit(
+        theta=theta,
+        unscaled_cov=rinv @ rinv.T,
+        residuals=e,
+        target=stacked_target(records, n_start),
+        sigma2=float(e @ e) / (m - d),
+        condition=scaled_condition(r),
+    )
+
+
+def block_from_theta(theta: np.ndarray, na: int, nb: Sequence[int], nk: Sequence[int]):
+    """An ARX :class:`PolyBlock` (``C = D = F_j = [1]``) from its parameter vector."""
+    b_polys = np.split(np.asarray(theta[na:], float), np.cumsum(nb)[:-1]) if len(nb) else []
+    return PolyBlock(
+        A=np.concatenate([[1.0], theta[:na]]),
+        B=list(b_polys),
+        C=[1.0],
+        D=[1.0],
+        F=[[1.0]] * len(nb),
+        nk=list(nk),
+    )
+
+
+def resolve_orders(cfg: IdentifyConfig, n_inputs: int) -> tuple[int, list[int], list[int]]:
+    """``na`` and per-input ``nb``, ``nk`` from the config (defaults 2, 2, 1).
+
+    Raises
+    ------
+    ConfigError
+        Per-input lists of the wrong length, or no parameter at all.
+    """
+    na = DEFAULT_NA if cfg.na is None else int(cfg.na)
+    nb = per_input(cfg.nb, n_inputs, DEFAULT_NB, "nb")
+    nk = per_input(cfg.nk, n_inputs, DEFAULT_NK, "nk")
+    if n_columns(na, nb) == 0:
+        raise ConfigError("na = 0 and nb = 0 leave the model without parameters")
+    return na, nb, nk
+
+
+def assemble_model(
+    structure: str,
+    records: Sequence[IOData],
+    blocks: Sequence[PolyBlock],
+    residuals: Sequence[np.ndarray],
+    targets: Sequence[np.ndarray],
+    covariances: Sequence[np.ndarray],
+    info: dict,
+) -> Model:
+    """A polynomial :class:`Model` from per-output one-step errors and parameter covariances.
+
+    ``covariance`` is block-diagonal over outputs, ``noise_variance`` ``SSE_i / (M - d_i)``,
+    ``fit`` the :func:`information_criteria` of the stacked errors plus ``fit_percent`` (the
+    one-step prediction NRMSE of every output over the same rows).
+    """
+    e = np.column_stack(residuals)
+    y = np.column_stack(targets)
+    dims = [c.shape[0] for c in covariances]
+    fit = information_criteria(e, int(sum(dims)))
+    fit["fit_percent"] = [float(v) for v in nrmse_fit(y, y - e)]
+    sse = np.einsum("ij,ij->j", e, e)
+    first = records[0]
+    return Model(
+        structure=structure,
+        ts=float(first.ts),
+        inputs=list(first.inputs),
+        outputs=list(first.outputs),
+        poly=list(blocks),
+        noise_variance=sse / np.maximum(e.shape[0] - np.array(dims), 1),
+        covariance=sla.block_diag(*covariances),
+        fit=fit,
+        info=info,
+    )
+
+
+def fit_arx(datas: IOData | list[IOData], cfg: IdentifyConfig) -> Model:
+    """Fit an ARX model, one MISO block per output, by QR least squares.
+
+    Parameters
+    ----------
+    datas : IOData or list of IOData
+        Estimation data; several records are stacked row-wise (multi-experiment), each
+        dropping its first ``max(na, nk_j + nb_j - 1)`` samples.
+    cfg : IdentifyConfig
+        ``na`` (default 2), ``nb`` (default 2), ``nk`` (default 1; ints or per-input lists)
+        and ``ridge`` (Tikhonov weight on the parameters, default 0).
+
+    Returns
+    -------
+    Model
+        ``structure="arx"``; ``covariance`` block-diagonal over outputs (``sigma_i^2
+        (Phi_i^T Phi_i + ridge I)^-1``), ``noise_variance`` ``SSE_i / (M - d_i)``, ``fit`` the
+        :func:`~sysdiag.identify.criteria.information_criteria` of the residuals plus
+        ``fit_percent`` (one-step prediction NRMSE per output on the estimation rows), ``info``
+        ``method, orders, n_records, n_samples, n_used, first_sample, ridge,
+        condition_number``.
+
+    Raises
+    ------
+    InputDataError
+        No input or output channel, incompatible records, non-finite samples.
+    ConfigError
+        Per-input order lists of the wrong length.
+    EstimationError
+        Fewer usable samples than parameters, rank-deficient regressor (input not
+        persistently exciting of the needed order).
+    """
+    records = as_records(datas)
+    nu, ny = records[0].u.shape[1], records[0].y.shape[1]
+    na, nb, nk = resolve_orders(cfg, nu)
+    n0 = max_lag(na, nb, nk)
+    names_u = [c.name for c in records[0].inputs]
+    fits, blocks = [], []
+    for i in range(ny):
+        recs = output_records(records, i)
+        names = [records[0].outputs[i].name, *names_u]
+        f = fit_arx_block(recs, na, nb, nk, ridge=cfg.ridge, n_start=n0, names=names)
+        fits.append(f)
+        blocks.append(block_from_theta(f.theta, na, nb, nk))
+    info = {
+        "method": "least squares (QR)",
+        "orders": {"na": na, "nb": nb, "nk": nk},
+        "n_records": len(records),
+        "n_samples": int(sum(r.n_samples for r in records)),
+        "n_used": int(fits[0].residuals.shape[0]),
+        "first_sample": n0,
+        "ridge": float(cfg.ridge),
+        "condition_number": [f.condition for f in fits],
+    }
+    return assemble_model(
+        "arx",
+        records,
+        blocks,
+        [f.residuals for f in fits],
+        [f.target for f in fits],
+        [f.covariance for f in fits],
+        info,
+    )
+
+
+def _sub_solve(r_aug: np.ndarray, cols: np.ndarray, ridge: float) -> tuple[np.ndarray, float]:
+    """Least squares on a column subset of ``[Phi | y]`` from its triangular factor."""
+    d = cols.size
+    sub = np.asfortranarray(r_aug[:, np.append(cols, r_aug.shape[1] - 1)])
+    rs = qr_triangle(sub)
+    theta, _ = split_triangle(rs)
+    sse = float(rs[d, d] ** 2)
+    if ridge > 0:
+        sse -= ridge * float(theta @ theta)
+    return theta, max(sse, 0.0)
+
+
+def arx_qr_grid(
+    records: Sequence[Record],
+    na_values: Sequence[int],
+    nb_values: Sequence[int],
+    nk: Sequence[int],
+    *,
+    n_start: int | None = None,
+    ridge: float = 0.0,
+) -> list[dict]:
+    """Fit every ARX ``(na, nb)`` of a grid (fixed delays) from ONE QR factorisation.
+
+    The regressor of the largest orders ``[Phi_max | y]`` is triangularised once
+    (``Phi_max = Q R``); a smaller model uses a column subset ``S``, and since ``Phi_max[:, S] =
+    Q R[:, S]`` its least-squares problem is solved exactly on the small matrix ``R[:, S | y]``
+    (a QR of at most ``(d_max + 1)`` rows), which also gives its residual sum of squares.
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        Per record the output (N,) and inputs (N, nu).
+    na_values, nb_values : sequence of int
+        Candidate orders (``nb`` is the same for every input).
+    nk : sequence of int
+        Delay per input.
+    n_start : int, optional
+        Common first sample of each record (default: the maximal lag of the largest model).
+    ridge : float, optional
+        Tikhonov weight, as in :func:`fit_arx_block`.
+
+    Returns
+    -------
+    list of dict
+        Per ``(na, nb)`` (na-major, ascending; the model without parameters is skipped):
+        ``na, nb, n_params, theta`` (layout of :func:`block_from_theta`), ``sse`` (without the
+        ridge term), ``n_rows``, ``full_rank``.
+
+    Raises
+    ------
+    EstimationError
+        Fewer rows than the parameters of the largest model.
+    """
+    nu = len(nk)
+    na_max, nb_max = max(na_values), max(nb_values)
+    nb_full = [nb_max] * nu
+    lag0 = max_lag(na_max, nb_full, nk)
+    n_start = lag0 if n_start is None else max(n_start, lag0)
+    m = check_sample_count(records, na_max, nb_full, nk, n_start)
+    dmax = n_columns(na_max, nb_full)
+    r_aug = arx_triangle(records, na_max, nb_full, nk, n_start, ridge)
+    if not np.all(np.isfinite(r_aug)):
+        check_finite(records, ["y", *(f"u{j + 1}" for j in range(nu))])
+    rtol = max(m, dmax) * _EPS
+    max_full = ridge > 0 or numerical_rank(r_aug[:dmax, :dmax], rtol) == dmax
+    out = []
+    for na, nb in itertools.product(sorted(set(na_values)), sorted(set(nb_values))):
+        d = n_columns(na, [nb] * nu)
+        if d == 0:
+            continue
+        cols = np.concatenate(
+            [np.arange(na)] + [na_max + j * nb_max + np.arange(nb) for j in range(nu)]
+        ).astype(int)
+        full = max_full or numerical_rank(r_aug[:dmax, cols], rtol) == d
+        theta, sse = _sub_solve(r_aug, cols, ridge) if full else (np.full(d, np.nan), np.inf)
+        out.append(
+            {"na": na, "nb": nb, "n_params": d, "theta": theta, "sse": sse, "n_rows": m,
+             "full_rank": bool(full)}
+        )  # fmt: skip
+    return out
