@@ -80,20 +80,28 @@ def _parameters(model) -> Table:
 
 def _poles(model) -> Table:
     table = Table(title="poles per channel pair (continuous: s = ln z / ts)", title_justify="left")
-    for col in ("pair", "pole", "|z|", "fn (Hz)", "zeta"):
+    for col in ("pair", "pole", "|z|", "fn (Hz)", "zeta", "tau (s)"):
         table.add_column(col, justify="left" if col in ("pair", "pole") else "right")
     for pair, pz in model.poles_zeros().items():
         for re, im in pz["poles"]:
+            if abs(im) <= 1e-9 * max(1.0, abs(re)):
+                tau = -model.ts / math.log(re) if 0 < re < 1 else None
+                note = "integrator" if re == 1 else ("no continuous equivalent" if re <= 0 else "-")
+                table.add_row(
+                    pair, f"{re:.5f} (real)", f"{abs(re):.5f}", "-", note, _fmt(tau, ".4g")
+                )
+                continue
             if im < 0:
                 continue
             z = complex(re, im)
             fn, zeta = _modal(z, model.ts)
             table.add_row(
                 pair,
-                f"{re:.5f} {'+' if im >= 0 else '-'} {abs(im):.5f}j",
+                f"{re:.5f} + {im:.5f}j",
                 f"{abs(z):.5f}",
                 _fmt(fn, ".5g"),
                 _fmt(zeta, ".4g"),
+                "-",
             )
     return table
 
