@@ -20,6 +20,7 @@ from sysdiag.acquire.checks import ChecksConfig
 from sysdiag.acquire.importers import ImportConfig
 from sysdiag.acquire.repairs import RepairConfig
 from sysdiag.acquire.serial_stream import SerialConfig
+from sysdiag.bode_config import BodeConfig
 from sysdiag.config_base import StrictModel
 from sysdiag.data import QUANTITIES, Channel
 from sysdiag.errors import ConfigError
@@ -120,6 +121,7 @@ class SysdiagConfig(StrictModel):
     system: SystemConfig = SystemConfig()
     acquire: AcquireConfig = AcquireConfig()
     identify: IdentifyConfig = IdentifyConfig()
+    bode: BodeConfig = BodeConfig()
 
     @field_validator("schema_version")
     @classmethod
