@@ -27,6 +27,7 @@ from sysdiag.errors import ConfigError
 from sysdiag.faults import FaultConfig
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.noise import NoiseConfig
+from sysdiag.params_config import ExtractParamsConfig
 from sysdiag.plants import PlantConfig
 from sysdiag.signal_config import SignalConfig
 
@@ -122,6 +123,7 @@ class SysdiagConfig(StrictModel):
     acquire: AcquireConfig = AcquireConfig()
     identify: IdentifyConfig = IdentifyConfig()
     bode: BodeConfig = BodeConfig()
+    extract_params: ExtractParamsConfig = ExtractParamsConfig()
 
     @field_validator("schema_version")
     @classmethod
