@@ -30,6 +30,7 @@ from sysdiag.noise import NoiseConfig
 from sysdiag.params_config import ExtractParamsConfig
 from sysdiag.plants import PlantConfig
 from sysdiag.signal_config import SignalConfig
+from sysdiag.validate_config import ValidateConfig
 
 CONFIG_SCHEMA_VERSION = 1
 
@@ -124,6 +125,7 @@ class SysdiagConfig(StrictModel):
     identify: IdentifyConfig = IdentifyConfig()
     bode: BodeConfig = BodeConfig()
     extract_params: ExtractParamsConfig = ExtractParamsConfig()
+    validate: ValidateConfig = ValidateConfig()
 
     @field_validator("schema_version")
     @classmethod
