@@ -125,7 +125,9 @@ class SysdiagConfig(StrictModel):
     identify: IdentifyConfig = IdentifyConfig()
     bode: BodeConfig = BodeConfig()
     extract_params: ExtractParamsConfig = ExtractParamsConfig()
-    validate: ValidateConfig = ValidateConfig()
+    validate_: ValidateConfig = Field(default=ValidateConfig(), alias="validate")
+
+    model_config = {**StrictModel.model_config, "populate_by_name": True}
 
     @field_validator("schema_version")
     @classmethod
