@@ -70,30 +70,7 @@ from sysdiag.cli.options import Output, config_options, output_options
     help="Resample to this uniform sample time (anti-alias filtered).",
 )
 @output_options
-def acquire(
-    config_path,
-    overrides,
-    out_path,
-    experiment,
-    from_path,
-    input_cols,
-    output_cols,
-    time_col,
-    ts,
-    file_format,
-    serial_port,
-    baud,
-    samples,
-    signal_type,
-    duration,
-    seed,
-    interpolate_nan,
-    remove_mean,
-    detrend,
-    decimate,
-    resample_ts,
-    out: Output,
-):
+def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_values):
     """Produce a dataset: generate an excitation, simulate a plant, or import a recording.
 
     The source is the config's acquire.source (simulate, signal, import, serial), or --from,
@@ -119,25 +96,7 @@ def acquire(
     from sysdiag.acquire.run import run_acquire
     from sysdiag.config import load_config
 
-    flags = _flag_overrides(
-        from_path,
-        input_cols,
-        output_cols,
-        time_col,
-        ts,
-        file_format,
-        serial_port,
-        baud,
-        samples,
-        signal_type,
-        duration,
-        seed,
-        interpolate_nan,
-        remove_mean,
-        detrend,
-        decimate,
-        resample_ts,
-    )
+    flags = _flag_overrides(**flag_values)
     # --signal replaces the excitation section, so it goes first and --set can refine it.
     first = [f for f in flags if f.startswith(("acquire.source=", "acquire.excitation="))]
     rest = [f for f in flags if f not in first]
@@ -151,6 +110,7 @@ def acquire(
 
 
 def _flag_overrides(
+    *,
     from_path,
     input_cols,
     output_cols,
