@@ -23,12 +23,14 @@ from sysdiag.acquire.serial_stream import SerialConfig
 from sysdiag.bode_config import BodeConfig
 from sysdiag.config_base import StrictModel
 from sysdiag.data import QUANTITIES, Channel
+from sysdiag.diagnose_config import DiagnoseConfig
 from sysdiag.errors import ConfigError
 from sysdiag.faults import FaultConfig
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.noise import NoiseConfig
 from sysdiag.params_config import ExtractParamsConfig
 from sysdiag.plants import PlantConfig
+from sysdiag.shaping_config import PidConfig, ShapeConfig
 from sysdiag.signal_config import SignalConfig
 from sysdiag.validate_config import ValidateConfig
 
@@ -126,6 +128,9 @@ class SysdiagConfig(StrictModel):
     bode: BodeConfig = BodeConfig()
     extract_params: ExtractParamsConfig = ExtractParamsConfig()
     validate_: ValidateConfig = Field(default=ValidateConfig(), alias="validate")
+    diagnose: DiagnoseConfig = DiagnoseConfig()
+    shape: ShapeConfig = ShapeConfig()
+    pid: PidConfig = PidConfig()
 
     model_config = {**StrictModel.model_config, "populate_by_name": True}
 
