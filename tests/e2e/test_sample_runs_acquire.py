@@ -15,6 +15,7 @@ from sysdiag.cli.main import run
 SIM_RTOL = 1e-10  # ZOH simulation vs python-control, relative to the output's peak
 SIM_RTOL_DISCRETE = 1e-12  # discrete polynomial model vs python-control
 SNR_TOL_DB = 1e-6
+INDEPENDENCE_TOL = 0.05  # |corr| of 10000 independent samples: std 0.01
 M, K, C = 2.0, 6000.0, 5.0
 TRMS_NUM = [0.0097, -0.0086, 0.006, 0.0284]
 TRMS_DEN = [1.0, -3.0077, 3.5001, -1.8096, 0.3407]
@@ -155,3 +156,14 @@ def test_signal_only_prbs(capsys, tmp_path, suffix):
     assert payload["n_samples"] == 1023 and payload["outputs"] == []
     assert set(np.unique(u)) == {-0.5, 0.5}
     assert payload["summary"]["signals"][0]["pe_order"] == 100
+
+
+def test_noise_is_independent_of_the_input(capsys, tmp_path, configs_dir):
+    """The excitation and the noise are separate random streams of the run's seed."""
+    out = tmp_path / "data.h5"
+    _acquire(capsys, "-c", configs_dir / "nozzle-displacement.yaml", "-e", "estimation", "-o", out)
+    data = read_dataset(out)
+    clean = _control_sdof(data.u[:, 0], data.ts, [1.0])
+    noise = data.y[:, 0] - clean
+    corr = np.corrcoef(noise, data.u[:, 0])[0, 1]
+    assert abs(corr) < INDEPENDENCE_TOL

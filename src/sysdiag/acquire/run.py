@@ -134,7 +134,12 @@ def _generate(cfg: SysdiagConfig, acq: AcquireConfig) -> IOData:
             f"acquire.excitation: {len(signals)} signals for a plant with {n_inputs} inputs"
         )
     columns = [
-        generate(sig, ts, acq.duration, acq.seed + 1000 * i if sig.seed is None else sig.seed)
+        generate(
+            sig,
+            ts,
+            acq.duration,
+            stream_seed(acq.seed, "excitation", i) if sig.seed is None else sig.seed,
+        )
         for i, sig in enumerate(signals)
     ]
     n = min(len(c) for c in columns)
@@ -149,12 +154,30 @@ def _generate(cfg: SysdiagConfig, acq: AcquireConfig) -> IOData:
         raise ConfigError("acquire.plant: source 'simulate' needs a plant")
     from sysdiag.plants import simulate
 
-    sim = simulate(acq.plant, u, ts, noise=acq.noise, faults=list(acq.faults), seed=acq.seed)
+    sim = simulate(
+        acq.plant,
+        u,
+        ts,
+        noise=acq.noise,
+        faults=list(acq.faults),
+        seed=stream_seed(acq.seed, "noise", 0),
+    )
     outputs = _channels(cfg.system.outputs, "output", sim.y.shape[1], _default_outputs(acq))
     meta["simulation"] = _jsonable_info(sim.info)
     # The dataset records the commanded input: an actuator fault acts between it and the plant,
     # which is what makes the fault observable.
     return IOData(u, sim.y, ts, inputs, outputs, 0.0, meta)
+
+
+def stream_seed(seed: int, stream: str, index: int) -> int:
+    """An independent seed for one random stream (an input's excitation, the noise) of a run.
+
+    The streams of one run must not share a seed: a noise sequence seeded like the excitation
+    would be a scaled copy of the input. ``numpy.random.SeedSequence`` mixes the run's seed with
+    the stream's name and index into well-separated states.
+    """
+    key = [int(seed) & 0xFFFFFFFF, sum(stream.encode()), int(index)]
+    return int(np.random.SeedSequence(key).generate_state(1)[0])
 
 
 def _n_inputs(acq: AcquireConfig) -> int:

@@ -1,0 +1,255 @@
+"""``sysdiag bode`` through the command line: the frf artifacts against independent truths
+(python-control for the model, the true SDOF plant for the data), plots, summary, bad input."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import control
+import numpy as np
+import pandas as pd
+import pytest
+
+from sysdiag.artifacts.frf_io import read_frf
+from sysdiag.artifacts.model_io import read_model
+from sysdiag.cli.main import run
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+EXIT_USAGE, EXIT_ESTIMATION, EXIT_INTERNAL = 2, 3, 4
+MODEL_DB_TOL = 1e-9  # model magnitude vs python-control, dB
+DATA_DB_TOL = 1.0  # H1 vs the true SDOF FRF where the coherence is high, dB
+DATA_COHERENCE = 0.95
+DATA_BAND_HZ = (5.0, 200.0)
+MIN_COMPARED_BINS = 100  # the comparison must cover most of the band, not a few bins
+FN_HZ = 8.72  # sqrt(k / m) / (2 pi) of the nozzle, m = 2, k = 6000
+FN_TOL_HZ = 0.1
+SDOF = {"m": 2.0, "c": 5.0, "k": 6000.0}
+TS = 0.002
+NPERSEG = "1024"  # 0.49 Hz resolution, 18 segments: a random error well below 1 dB
+PAIR = "accel_m_s2/force_N"
+
+
+@pytest.fixture(scope="module")
+def nozzle(tmp_path_factory):
+    """A nozzle dataset and its OE model, made through the command line."""
+    tmp = tmp_path_factory.mktemp("nozzle")
+    data, model = tmp / "data.h5", tmp / "model.json"
+    cfg = str(CONFIGS / "nozzle.yaml")
+    assert run(["acquire", "-c", cfg, "-e", "estimation", "-o", str(data), "-q"]) == 0
+    assert run(["identify", str(data), "-c", cfg, "-o", str(model), "-q"]) == 0
+    return data, model
+
+
+@pytest.fixture(scope="module")
+def bode_png(nozzle, tmp_path_factory):
+    """``bode --data --plot bode.png`` run once for the tests that only read its outputs."""
+    data, model = nozzle
+    out = tmp_path_factory.mktemp("bode")
+    frf, png = out / "frf.csv", out / "bode.png"
+    args = ["bode", model, "--data", data, "-o", frf, "--plot", png, "--nperseg", NPERSEG, "-q"]
+    assert run([str(a) for a in args]) == 0
+    return frf, out / "frf_data.csv", png
+
+
+def _true_accel_frf(freq_hz: np.ndarray) -> np.ndarray:
+    plant = control.tf([1.0, 0.0, 0.0], [SDOF["m"], SDOF["c"], SDOF["k"]])
+    g = control.c2d(plant, TS, "zoh")
+    return np.asarray(g(np.exp(2j * np.pi * freq_hz * TS)))
+
+
+def _files(folder: Path) -> set[str]:
+    return {p.name for p in folder.iterdir()}
+
+
+def test_model_magnitude_equals_python_control(nozzle, bode_png):
+    _, model_path = nozzle
+    frame = pd.read_csv(bode_png[0], comment="#")
+    f = frame["freq_hz"].to_numpy()
+    model, _ = read_model(model_path)
+    resp = control.frequency_response(model.to_control(), 2 * np.pi * f)
+    expected = 20 * np.log10(np.abs(np.asarray(resp.complex)).reshape(-1))
+    got = frame[f"mag_db_{PAIR}"].to_numpy()
+    assert f.size == 500 and f[-1] == pytest.approx(0.5 / TS)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=MODEL_DB_TOL)
+    assert np.all(frame[f"mag_db_low_{PAIR}"] <= got) and np.all(
+        frame[f"mag_db_high_{PAIR}"] >= got
+    )
+
+
+def test_data_h1_matches_true_sdof_where_coherent(bode_png):
+    frame = pd.read_csv(bode_png[1], comment="#")
+    f = frame["freq_hz"].to_numpy()
+    coherent = frame[f"coherence_{PAIR}"].to_numpy() > DATA_COHERENCE
+    mask = coherent & (f > DATA_BAND_HZ[0]) & (f < DATA_BAND_HZ[1])
+    assert mask.sum() >= MIN_COMPARED_BINS
+    truth_db = 20 * np.log10(np.abs(_true_accel_frf(f[mask])))
+    error = np.abs(frame[f"mag_db_{PAIR}"].to_numpy()[mask] - truth_db)
+    assert error.max() < DATA_DB_TOL
+
+
+def test_artifacts_envelope_and_companions(nozzle, bode_png):
+    data, model = nozzle
+    fr, env = read_frf(bode_png[0])
+    dfr, denv = read_frf(bode_png[1])
+    assert env["kind"] == denv["kind"] == "frf"
+    paths = [i["path"] for i in env["inputs"]]
+    assert paths == [Path(model).as_posix(), Path(data).as_posix()]
+    assert all(len(i["sha256"]) == 64 for i in env["inputs"])
+    assert env["config"]["bode"]["method"] == "h1" and env["config"]["bode"]["nperseg"] == 1024
+    assert env["seed"] == 0
+    assert fr.method == "model" and fr.band_method == "delta"
+    assert dfr.method == "h1" and dfr.coherence is not None
+    assert fr.info["companion"] == "frf_data.csv" and dfr.info["companion"] == "frf.csv"
+
+
+def test_png_plot_is_a_valid_image(bode_png):
+    import matplotlib.image
+
+    png = bode_png[2]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    height, width, channels = matplotlib.image.imread(png).shape
+    assert height > 0 and width > 0 and channels in (3, 4)
+
+
+def test_svg_plot(nozzle, tmp_path):
+    data, model = nozzle
+    svg = tmp_path / "bode.svg"
+    code = run([str(a) for a in ["bode", model, "--data", data, "-o", tmp_path / "f.csv",
+                                 "--plot", svg, "-q"]])  # fmt: skip
+    assert code == 0
+    root = ET.parse(svg).getroot()
+    assert root.tag.endswith("svg") and svg.stat().st_size > 0
+    assert _files(tmp_path) == {"f.csv", "f_data.csv", "bode.svg"}
+
+
+def test_json_summary(sysdiag, nozzle, tmp_path):
+    data, model = nozzle
+    r = sysdiag("bode", model, "--data", data, "-o", tmp_path / "f.csv", "--json")
+    assert r.code == 0, r.err
+    payload = json.loads(r.out)
+    pair = payload["pairs"][PAIR]
+    assert pair["model"]["peak_hz"] == pytest.approx(FN_HZ, abs=FN_TOL_HZ)
+    assert pair["model"]["modes"][0]["fn_hz"] == pytest.approx(FN_HZ, abs=FN_TOL_HZ)
+    assert pair["model"]["band_method"] == "delta"
+    bands = pair["data"]["coherent_bands"]
+    assert bands and all(lo <= hi for lo, hi in bands)
+    assert payload["files"] == {
+        "frf": (tmp_path / "f.csv").as_posix(),
+        "frf_data": (tmp_path / "f_data.csv").as_posix(),
+        "plots": [],
+    }
+
+
+def test_table_for_a_person(sysdiag, nozzle, tmp_path):
+    _, model = nozzle
+    r = sysdiag("bode", model, "-o", tmp_path / "f.csv", "--band", "montecarlo")
+    assert r.code == 0, r.err
+    for text in ("peak", "DC gain", "modes", "montecarlo 95 %", PAIR):
+        assert text in r.out
+    assert r.err == ""
+
+
+def test_grid_flags(sysdiag, nozzle, tmp_path):
+    _, model = nozzle
+    out = tmp_path / "f.csv"
+    args = ["--points", "50", "--linear", "--fmin", "1", "--fmax", "100", "--band", "none"]
+    r = sysdiag("bode", model, "-o", out, *args, "-q")
+    assert r.code == 0, r.err
+    fr, env = read_frf(out)
+    np.testing.assert_allclose(fr.freq_hz, np.linspace(1.0, 100.0, 50), rtol=1e-12)
+    assert not fr.has_band and env["config"]["bode"]["scale"] == "linear"
+
+
+def test_same_inputs_give_byte_identical_csv(nozzle, tmp_path):
+    data, model = nozzle
+    folders = [tmp_path / "a", tmp_path / "b"]
+    for folder in folders:
+        folder.mkdir()
+        args = ["bode", model, "--data", data, "-o", folder / "frf.csv", "--band", "montecarlo"]
+        assert run([str(a) for a in [*args, "-q"]]) == 0
+    for name in ("frf.csv", "frf_data.csv"):
+        assert (folders[0] / name).read_bytes() == (folders[1] / name).read_bytes()
+
+
+def _other_channels_dataset(folder: Path) -> Path:
+    path = folder / "displacement.h5"
+    cfg = str(CONFIGS / "nozzle-displacement.yaml")
+    assert run(["acquire", "-c", cfg, "-e", "estimation", "-o", str(path), "-q"]) == 0
+    return path
+
+
+@pytest.mark.parametrize("case", ["dataset_as_model", "model_as_data", "no_folder", "channels"])
+def test_bad_input_is_exit_2_one_line_nothing_left(sysdiag, nozzle, tmp_path, case):
+    data, model = nozzle
+    work = tmp_path / "work"
+    work.mkdir()
+    out = work / "frf.csv"
+    if case == "dataset_as_model":
+        args, named = [data, "-o", out], data.name
+    elif case == "model_as_data":
+        args, named = [model, "--data", model, "-o", out], model.name
+    elif case == "no_folder":
+        out = work / "missing" / "frf.csv"
+        args, named = [model, "-o", out], "missing"
+    else:
+        other = _other_channels_dataset(tmp_path)
+        args, named = [model, "--data", other, "-o", out], other.name
+    r = sysdiag("bode", *args, "--plot", work / "bode.png")
+    assert r.code == EXIT_USAGE
+    assert len(r.err_lines) == 1 and r.err_lines[0].startswith("error: ")
+    assert named in r.err
+    if case == "channels":
+        assert "accel_m_s2" in r.err and "displacement" in r.err
+    assert _files(work) == set()
+
+
+def test_failed_plot_leaves_no_partial_output(sysdiag, nozzle, tmp_path, monkeypatch):
+    from sysdiag import plotting
+
+    def broken(fig, path, fmt):
+        Path(path).write_bytes(b"half a picture")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(plotting, "save_figure", broken)
+    data, model = nozzle
+    r = sysdiag(
+        "bode", model, "--data", data, "-o", tmp_path / "f.csv", "--plot", tmp_path / "b.png"
+    )
+    assert r.code == EXIT_INTERNAL and len(r.err_lines) == 1
+    assert _files(tmp_path) == set()
+
+
+def test_no_coherent_band_warns_or_exits_3(sysdiag, nozzle, tmp_path):
+    _, model = nozzle
+    noisy = tmp_path / "noisy.h5"
+    overrides = ["--set", "acquire.noise.snr_db=-30", "--set", "acquire.noise.seed=3"]
+    cfg = CONFIGS / "nozzle.yaml"
+    assert (
+        sysdiag("acquire", "-c", cfg, "-e", "estimation", *overrides, "-o", noisy, "-q").code == 0
+    )
+    out = tmp_path / "f.csv"
+    r = sysdiag("bode", model, "--data", noisy, "-o", out, "--json")
+    assert r.code == 0
+    assert len(r.err_lines) == 1 and "warning: " in r.err and "no coherent band" in r.err
+    data = json.loads(r.out)["pairs"][PAIR]["data"]
+    assert data["coherent_bands"] == [] and "no coherent band" in data["no_coherent_band"]
+    out.unlink()
+    (tmp_path / "f_data.csv").unlink()
+    r = sysdiag("bode", model, "--data", noisy, "-o", out, "--require-coherence")
+    assert r.code == EXIT_ESTIMATION
+    assert len(r.err_lines) == 1 and "no coherent band" in r.err and "largest coherence" in r.err
+    assert not out.exists()
+
+
+def test_periodic_needs_a_period(sysdiag, nozzle, tmp_path):
+    data, model = nozzle
+    r = sysdiag("bode", model, "--data", data, "--method", "periodic", "-o", tmp_path / "f.csv")
+    assert r.code == EXIT_USAGE and "bode.period_samples" in r.err and len(r.err_lines) == 1
+
+
+def test_help_has_examples(sysdiag):
+    r = sysdiag("bode", "--help")
+    assert r.code == 0
+    assert "$ sysdiag bode" in r.out and "_data.csv" in r.out and "--require-coherence" in r.out
