@@ -20,6 +20,7 @@ COMMANDS = {
     "acquire": ("sysdiag.cli.acquire_cmd", "acquire"),
     "config": ("sysdiag.cli.config_cmd", "config"),
     "identify": ("sysdiag.cli.identify_cmd", "identify"),
+    "bode": ("sysdiag.cli.bode_cmd", "bode"),
 }
 
 
