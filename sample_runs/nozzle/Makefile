@@ -6,8 +6,8 @@ CONFIG  := $(ROOT)/configs/nozzle.yaml
 CONFIG_X := $(ROOT)/configs/nozzle-displacement.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify clean
-all: acquire identify
+.PHONY: all acquire identify bode clean
+all: acquire identify bode
 
 acquire: $(RUNS)/data.h5 $(RUNS)/valid.h5 $(RUNS)/pulse.csv $(RUNS)/today.h5 $(RUNS)/data_disp.h5
 
@@ -36,6 +36,12 @@ $(RUNS)/model.json: $(RUNS)/data.h5 $(CONFIG)
 
 $(RUNS)/model_disp.json: $(RUNS)/data_disp.h5 $(CONFIG_X)
 	$(SYSDIAG) identify $(RUNS)/data_disp.h5 -c $(CONFIG_X) -o $@
+
+bode: $(RUNS)/frf.csv
+
+$(RUNS)/frf.csv: $(RUNS)/model.json $(RUNS)/data.h5 $(CONFIG)
+	$(SYSDIAG) bode $(RUNS)/model.json --data $(RUNS)/data.h5 -c $(CONFIG) -o $@ \
+	    --plot $(RUNS)/bode.png
 
 clean:
 	rm -rf $(RUNS)
