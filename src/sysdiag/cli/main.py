@@ -21,6 +21,7 @@ COMMANDS = {
     "config": ("sysdiag.cli.config_cmd", "config"),
     "identify": ("sysdiag.cli.identify_cmd", "identify"),
     "bode": ("sysdiag.cli.bode_cmd", "bode"),
+    "extract-params": ("sysdiag.cli.extract_params_cmd", "extract_params"),
 }
 
 
