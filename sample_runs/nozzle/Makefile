@@ -6,8 +6,8 @@ CONFIG  := $(ROOT)/configs/nozzle.yaml
 CONFIG_X := $(ROOT)/configs/nozzle-displacement.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify bode clean
-all: acquire identify bode
+.PHONY: all acquire identify bode params clean
+all: acquire identify bode params
 
 acquire: $(RUNS)/data.h5 $(RUNS)/valid.h5 $(RUNS)/pulse.csv $(RUNS)/today.h5 $(RUNS)/data_disp.h5
 
@@ -42,6 +42,14 @@ bode: $(RUNS)/frf.csv
 $(RUNS)/frf.csv: $(RUNS)/model.json $(RUNS)/data.h5 $(CONFIG)
 	$(SYSDIAG) bode $(RUNS)/model.json --data $(RUNS)/data.h5 -c $(CONFIG) -o $@ \
 	    --plot $(RUNS)/bode.png
+
+params: $(RUNS)/params.json $(RUNS)/params_disp.json
+
+$(RUNS)/params.json: $(RUNS)/model.json $(CONFIG)
+	$(SYSDIAG) extract-params $(RUNS)/model.json -c $(CONFIG) -o $@ --plot $(RUNS)
+
+$(RUNS)/params_disp.json: $(RUNS)/model_disp.json $(CONFIG_X)
+	$(SYSDIAG) extract-params $(RUNS)/model_disp.json -c $(CONFIG_X) -o $@
 
 clean:
 	rm -rf $(RUNS)

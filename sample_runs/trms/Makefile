@@ -5,8 +5,8 @@ SYSDIAG ?= $(shell command -v sysdiag 2>/dev/null || echo $(ROOT)/.venv/bin/sysd
 CONFIG  := $(ROOT)/configs/trms.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify clean
-all: acquire identify
+.PHONY: all acquire identify params clean
+all: acquire identify params
 
 acquire: $(RUNS)/estimation.h5 $(RUNS)/valid_3211.h5 $(RUNS)/valid_doublet.h5
 
@@ -31,6 +31,12 @@ $(RUNS)/model.json: $(RUNS)/estimation.h5 $(CONFIG)
 $(RUNS)/model_arx.json: $(RUNS)/estimation.h5 $(CONFIG)
 	$(SYSDIAG) identify $(RUNS)/estimation.h5 -c $(CONFIG) --structure arx --na 2 --nb 2 --nc 0 \
 	    --nk 1 -o $@
+
+params: $(RUNS)/modal.json
+
+$(RUNS)/modal.json: $(RUNS)/model.json $(CONFIG)
+	$(SYSDIAG) extract-params $(RUNS)/model.json -c $(CONFIG) --template modal -o $@ \
+	    --plot $(RUNS)
 
 clean:
 	rm -rf $(RUNS)
