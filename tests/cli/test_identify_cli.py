@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from sysdiag.artifacts.model_io import read_model
 EXIT_USAGE, EXIT_ESTIMATION = 2, 3
 TRMS_A = [1.0, -3.0077, 3.5001, -1.8096, 0.3407]
 POLE_TOL = 0.01  # noise-free ARX on an ARX plant: poles essentially exact
+TRACK_TOL = 0.01  # recursive OE natural frequency within 1 % in the second half at 40 dB
 
 
 @pytest.fixture
@@ -182,3 +184,97 @@ def test_dataset_without_output_channel(sysdiag, tmp_path):
     )
     r = sysdiag("identify", ds, "-o", tmp_path / "m.json")
     assert r.code == EXIT_USAGE and "no output channel" in r.err
+
+
+DRYER = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "daisy_dryer" / "dryer.dat"
+DRYER_DELAY = 3  # DaISy/SLICOT: a 3-sample input delay
+
+
+@pytest.mark.skipif(not DRYER.is_file(), reason="shared data not present")
+def test_delay_estimated_on_the_dryer(sysdiag, tmp_path):
+    ds = tmp_path / "dryer.h5"
+    r = sysdiag(
+        "acquire",
+        "--from",
+        DRYER,
+        "--input",
+        "0",
+        "--output",
+        "1",
+        "--ts",
+        "0.08",
+        "--remove-mean",
+        "-o",
+        ds,
+        "-q",
+    )
+    assert r.code == 0, r.err
+    out = tmp_path / "m.json"
+    r = sysdiag(
+        "identify",
+        ds,
+        "--structure",
+        "arx",
+        "--na",
+        "3",
+        "--nb",
+        "3",
+        "--estimate-delay",
+        "-o",
+        out,
+        "--json",
+    )
+    assert r.code == 0, r.err
+    payload = json.loads(r.out)
+    assert payload["info"]["estimated_delays"] == [DRYER_DELAY]
+    assert payload["orders"][0]["nk"] == [DRYER_DELAY]
+
+
+def test_recursive_trajectory_dataset(sysdiag, configs_dir, tmp_path):
+    from sysdiag.artifacts.dataset import read_dataset
+
+    data = tmp_path / "d.h5"
+    r = sysdiag(
+        "acquire",
+        "-c",
+        configs_dir / "nozzle-displacement.yaml",
+        "-e",
+        "estimation",
+        "--set",
+        "acquire.noise.snr_db=40",
+        "-o",
+        data,
+        "-q",
+    )
+    assert r.code == 0, r.err
+    traj = tmp_path / "traj.h5"
+    r = sysdiag(
+        "identify",
+        data,
+        "--structure",
+        "rls",
+        "--nb",
+        "2",
+        "--nf",
+        "2",
+        "--nk",
+        "1",
+        "--set",
+        "identify.rls_method=rpem",
+        "--set",
+        "identify.forgetting=0.995",
+        "--set",
+        "identify.na=0",
+        "-o",
+        tmp_path / "rls.json",
+        "--trajectory",
+        traj,
+        "-q",
+    )
+    assert r.code == 0, r.err
+    t = read_dataset(traj)
+    names = [c.name for c in t.outputs]
+    assert "wn_hz" in names and t.n_samples == 10000
+    wn = t.y[:, names.index("wn_hz")]
+    fn_true = np.sqrt(6000.0 / 2.0) / (2 * np.pi)
+    assert np.max(np.abs(wn[t.n_samples // 2 :] / fn_true - 1)) < TRACK_TOL

@@ -46,6 +46,12 @@ def _orders(flag: str, value: str | None):
 @click.option("--order", type=int, help="State dimension of a subspace model.")
 @click.option("--grid", is_flag=True, help="Search the orders of identify.grid (ARX).")
 @click.option(
+    "--estimate-delay",
+    "estimate_delays",
+    is_flag=True,
+    help="Estimate each input's delay from the impulse response and use it as nk.",
+)
+@click.option(
     "--export",
     "export_path",
     type=click.Path(dir_okay=False),
@@ -75,6 +81,7 @@ def identify(
     nk,
     order,
     grid,
+    estimate_delays,
     export_path,
     trajectory_path,
     threads,
@@ -123,6 +130,7 @@ def identify(
             trajectory_path=trajectory_path,
             threads=threads,
             grid=grid,
+            estimate_delays=estimate_delays,
             progress=bar.update,
         )
     for warning in result["warnings"]:

@@ -55,7 +55,7 @@ def _summary(model, path) -> Table:
     ):
         if key in fit:
             table.add_row(key, _fmt(fit[key]))
-    for key in ("method", "iterations", "converged"):
+    for key in ("method", "iterations", "converged", "estimated_delays"):
         if key in model.info:
             table.add_row(key, str(model.info[key]))
     return table

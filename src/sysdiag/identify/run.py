@@ -27,6 +27,7 @@ def run_identify(
     trajectory_path: str | os.PathLike | None = None,
     threads: int = 1,
     grid: bool = False,
+    estimate_delays: bool = False,
     progress: Callable | None = None,
 ) -> dict:
     """Identify the configured model from the datasets and write the model artifact.
@@ -49,6 +50,8 @@ def run_identify(
         BLAS threads used during estimation.
     grid : bool
         Search orders (``identify.grid``, defaulting to ``DEFAULT_GRID``).
+    estimate_delays : bool
+        Estimate each input's delay from the impulse response first and use it as ``nk``.
     progress : callable, optional
         ``progress(done, total)``.
 
@@ -67,11 +70,19 @@ def run_identify(
     if grid and icfg.grid is None:
         icfg = icfg.model_copy(update={"grid": GridConfig(**DEFAULT_GRID)})
     datas = [read_dataset(p) for p in data_paths]
+    delays = None
+    if estimate_delays:
+        from sysdiag.identify.order import estimate_delay
+
+        delays = [estimate_delay(datas, input=j) for j in range(datas[0].u.shape[1])]
+        icfg = icfg.model_copy(update={"nk": delays[0] if len(delays) == 1 else delays})
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=max(1, int(threads)), user_api="blas"):
         model, extras = fit(datas, icfg, progress=progress)
     model.info["blas_threads"] = int(threads)
+    if delays is not None:
+        model.info["estimated_delays"] = delays
     section = {"system": dump_section(cfg.system), "identify": dump_section(icfg)}
     inputs = [*([config_path] if config_path else []), *data_paths]
     envelope = make_envelope("model", inputs, section)
