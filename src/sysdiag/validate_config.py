@@ -8,6 +8,22 @@ from pydantic import Field
 
 from sysdiag.config_base import StrictModel
 
+#: Every test of ``sysdiag validate``, in report order; any of them may be required.
+TEST_NAMES = (
+    "whiteness",
+    "independence",
+    "feedback",
+    "fit",
+    "psd",
+    "coherence",
+    "sampling",
+    "stability",
+    "minimum_phase",
+    "parameter_significance",
+)
+
+TestName = Literal[TEST_NAMES]  # type: ignore[valid-type]
+
 
 class ValidateConfig(StrictModel):
     """Options and thresholds of ``sysdiag validate``."""
@@ -18,6 +34,7 @@ class ValidateConfig(StrictModel):
     """Lags allowed outside the band; None: what the confidence level expects by chance."""
     ljung_box_alpha: Annotated[float, Field(gt=0, lt=1)] = 0.01
     min_fit_percent: float | None = None
+    """Least simulation fit on every validation dataset; when set, ``fit`` is required."""
     horizon: Annotated[int, Field(ge=1)] = 1
     """k of the k-step-ahead prediction fit."""
     initial_state: Literal["estimate", "zero", "discard"] = "estimate"
@@ -26,5 +43,10 @@ class ValidateConfig(StrictModel):
     psd_peaks: Annotated[int, Field(ge=1)] = 5
     peak_match_tolerance: Annotated[float, Field(gt=0)] = 0.05
     """Relative frequency tolerance when matching PSD peaks of model and data."""
-    require: list[str] = ["whiteness", "independence"]
+    require: list[TestName] = ["whiteness", "independence"]
     """Tests whose failure fails the verdict; the others are reported only."""
+    residual_data: Literal["estimation", "validation", "all"] = "estimation"
+    """Records the residual tests use: the estimation data when given (as the paper does), else
+    the validation data; only the validation data; or all records pooled."""
+    significance_ratio: Annotated[float, Field(gt=0)] = 2.0
+    """A parameter with ``|estimate| / std`` at most this is flagged insignificant."""

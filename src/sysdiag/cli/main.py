@@ -22,6 +22,7 @@ COMMANDS = {
     "identify": ("sysdiag.cli.identify_cmd", "identify"),
     "bode": ("sysdiag.cli.bode_cmd", "bode"),
     "extract-params": ("sysdiag.cli.extract_params_cmd", "extract_params"),
+    "validate": ("sysdiag.cli.validate_cmd", "validate"),
 }
 
 
