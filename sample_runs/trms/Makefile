@@ -5,8 +5,8 @@ SYSDIAG ?= $(shell command -v sysdiag 2>/dev/null || echo $(ROOT)/.venv/bin/sysd
 CONFIG  := $(ROOT)/configs/trms.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify params clean
-all: acquire identify params
+.PHONY: all acquire identify params validate clean
+all: acquire identify params validate
 
 acquire: $(RUNS)/estimation.h5 $(RUNS)/valid_3211.h5 $(RUNS)/valid_doublet.h5
 
@@ -37,6 +37,19 @@ params: $(RUNS)/modal.json
 $(RUNS)/modal.json: $(RUNS)/model.json $(CONFIG)
 	$(SYSDIAG) extract-params $(RUNS)/model.json -c $(CONFIG) --template modal -o $@ \
 	    --plot $(RUNS)
+
+VALID := $(RUNS)/estimation.h5 $(RUNS)/valid_3211.h5 $(RUNS)/valid_doublet.h5
+
+validate: $(RUNS)/validation.json $(RUNS)/validation_arx.json
+
+# ARMAX(4,4,1,1) passes whiteness and independence (exit 0).
+$(RUNS)/validation.json: $(RUNS)/model.json $(VALID) $(CONFIG)
+	$(SYSDIAG) validate $(RUNS)/model.json $(VALID) -c $(CONFIG) -o $@ --plot $(RUNS)/validation
+
+# ARX(2,2,1) fails whiteness, as in the paper: exit 1 is the expected verdict here, so make
+# carries on (the leading '-'); the artifact is written before the verdict.
+$(RUNS)/validation_arx.json: $(RUNS)/model_arx.json $(VALID) $(CONFIG)
+	-$(SYSDIAG) validate $(RUNS)/model_arx.json $(VALID) -c $(CONFIG) -o $@
 
 clean:
 	rm -rf $(RUNS)
