@@ -23,6 +23,8 @@ COMMANDS = {
     "bode": ("sysdiag.cli.bode_cmd", "bode"),
     "extract-params": ("sysdiag.cli.extract_params_cmd", "extract_params"),
     "validate": ("sysdiag.cli.validate_cmd", "validate"),
+    "shape": ("sysdiag.cli.shape_cmd", "shape"),
+    "pid": ("sysdiag.cli.pid_cmd", "pid"),
 }
 
 
