@@ -6,8 +6,8 @@ CONFIG  := $(ROOT)/configs/nozzle.yaml
 CONFIG_X := $(ROOT)/configs/nozzle-displacement.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify bode params clean
-all: acquire identify bode params
+.PHONY: all acquire identify bode params pid clean
+all: acquire identify bode params pid
 
 acquire: $(RUNS)/data.h5 $(RUNS)/valid.h5 $(RUNS)/pulse.csv $(RUNS)/today.h5 $(RUNS)/data_disp.h5
 
@@ -50,6 +50,13 @@ $(RUNS)/params.json: $(RUNS)/model.json $(CONFIG)
 
 $(RUNS)/params_disp.json: $(RUNS)/model_disp.json $(CONFIG_X)
 	$(SYSDIAG) extract-params $(RUNS)/model_disp.json -c $(CONFIG_X) -o $@
+
+pid: $(RUNS)/pid.json
+
+# The nozzle on its servo-driven gimbal: PID tuned by the Ms-constrained optimiser, compared
+# with SIMC, IMC and Ziegler-Nichols on the same plant.
+$(RUNS)/pid.json: $(ROOT)/configs/nozzle-gimbal.yaml | $(RUNS)
+	$(SYSDIAG) pid -c $(ROOT)/configs/nozzle-gimbal.yaml -o $@ --plot $(RUNS)/pid
 
 clean:
 	rm -rf $(RUNS)

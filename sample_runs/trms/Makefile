@@ -5,8 +5,8 @@ SYSDIAG ?= $(shell command -v sysdiag 2>/dev/null || echo $(ROOT)/.venv/bin/sysd
 CONFIG  := $(ROOT)/configs/trms.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify params validate clean
-all: acquire identify params validate
+.PHONY: all acquire identify params validate shape clean
+all: acquire identify params validate shape
 
 acquire: $(RUNS)/estimation.h5 $(RUNS)/valid_3211.h5 $(RUNS)/valid_doublet.h5
 
@@ -50,6 +50,13 @@ $(RUNS)/validation.json: $(RUNS)/model.json $(VALID) $(CONFIG)
 # carries on (the leading '-'); the artifact is written before the verdict.
 $(RUNS)/validation_arx.json: $(RUNS)/model_arx.json $(VALID) $(CONFIG)
 	-$(SYSDIAG) validate $(RUNS)/model_arx.json $(VALID) -c $(CONFIG) -o $@
+
+shape: $(RUNS)/shaped.csv
+
+# ZV, ZVD, ZVDD and EI shapers for the identified 0.34 Hz mode on the doublet.
+$(RUNS)/shaped.csv: $(RUNS)/model.json $(CONFIG)
+	$(SYSDIAG) shape $(RUNS)/model.json --command doublet -c $(CONFIG) -o $@ \
+	    --report $(RUNS)/shaping.json --plot $(RUNS)/shaping
 
 clean:
 	rm -rf $(RUNS)

@@ -35,7 +35,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from sysdiag.artifacts.atomic import atomic_output, check_output_path
+from sysdiag.artifacts.atomic import atomic_output, check_output_path, check_plot_folder
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.config import SysdiagConfig, dump_section
@@ -324,17 +324,7 @@ def _dataset_result(data, ep, path, cfg) -> dict:
 
 
 def _check_plot_dir(plot_dir) -> Path | None:
-    if plot_dir is None:
-        return None
-    d = Path(plot_dir)
-    if d.exists() and not d.is_dir():
-        raise OutputPathError(f"{d}: --plot names a file, expected a folder")
-    parent = d.parent if str(d.parent) else Path(".")
-    if not d.exists() and not parent.is_dir():
-        raise OutputPathError(
-            f"{d}: folder '{parent}' does not exist", hint=f"create it first: mkdir -p {parent}"
-        )
-    return d
+    return None if plot_dir is None else check_plot_folder(plot_dir)
 
 
 def _plots(res: dict, plot_dir: Path | None, stem: str) -> list[tuple[Path, object]]:

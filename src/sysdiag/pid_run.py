@@ -197,7 +197,7 @@ def run_pid(cfg: SysdiagConfig, model_path, out_path, config_path=None, plot_dir
     dict
         ``summary`` (JSON-ready), ``result`` (with runs), ``warnings``.
     """
-    from sysdiag.artifacts.atomic import check_output_path, write_text_atomic
+    from sysdiag.artifacts.atomic import check_output_path, check_plot_folder, write_text_atomic
     from sysdiag.artifacts.envelope import make_envelope
     from sysdiag.artifacts.jsonio import dumps
     from sysdiag.errors import OutputPathError
@@ -206,8 +206,8 @@ def run_pid(cfg: SysdiagConfig, model_path, out_path, config_path=None, plot_dir
     check_output_path(out_path)
     if Path(out_path).suffix.lower() != ".json":
         raise OutputPathError(f"{out_path}: the pid result is written as .json")
-    if plot_dir is not None and not Path(plot_dir).is_dir():
-        raise OutputPathError(f"{plot_dir}: no such folder", hint=f"mkdir -p {plot_dir}")
+    if plot_dir is not None:
+        check_plot_folder(plot_dir)
     warnings = []
     if model_path is not None:
         from sysdiag.artifacts.model_io import read_model
@@ -253,6 +253,7 @@ def run_pid(cfg: SysdiagConfig, model_path, out_path, config_path=None, plot_dir
     if plot_dir is not None:
         from sysdiag.plotting_control import save_pid_plots
 
+        Path(plot_dir).mkdir(exist_ok=True)
         files["plots"] = save_pid_plots(result, plot_dir)
     summary["files"] = files
     env = make_envelope(REPORT_KIND, inputs, section)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysdiag.artifacts.atomic import check_output_path, write_text_atomic
+from sysdiag.artifacts.atomic import check_output_path, check_plot_folder, write_text_atomic
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.config import SysdiagConfig, dump_section
 from sysdiag.errors import InputDataError, OutputPathError
@@ -159,8 +159,8 @@ def run_shape(
         check_output_path(report_path)
         if Path(report_path).suffix.lower() != ".json":
             raise OutputPathError(f"{report_path}: the shaping report is written as .json")
-    if plot_dir is not None and not Path(plot_dir).is_dir():
-        raise OutputPathError(f"{plot_dir}: no such folder", hint=f"mkdir -p {plot_dir}")
+    if plot_dir is not None:
+        check_plot_folder(plot_dir)
     model, _ = read_model(model_path)
     plant = model_plant(model)
     warnings = []
@@ -207,6 +207,7 @@ def run_shape(
     if plot_dir is not None:
         from sysdiag.plotting_control import save_shape_plots
 
+        Path(plot_dir).mkdir(exist_ok=True)
         files["plots"] = save_shape_plots(report, plant, plot_dir)
     if report_path is not None:
         files["report"] = Path(report_path).as_posix()

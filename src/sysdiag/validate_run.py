@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysdiag.artifacts.atomic import check_output_path, write_text_atomic
+from sysdiag.artifacts.atomic import check_output_path, check_plot_folder, write_text_atomic
 from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
@@ -117,14 +117,7 @@ def run_validate(
 
 
 def _plot_folder(plot_dir) -> Path:
-    p = Path(plot_dir)
-    if p.exists() and not p.is_dir():
-        raise OutputPathError(f"{p}: --plot names a folder, but this is a file")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise OutputPathError(
-            f"{p}: folder '{parent}' does not exist", hint=f"create it first: mkdir -p {parent}"
-        )
+    p = check_plot_folder(plot_dir)
     p.mkdir(exist_ok=True)
     return p
 

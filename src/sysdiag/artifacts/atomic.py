@@ -40,6 +40,28 @@ def check_output_path(path: str | os.PathLike) -> Path:
     return p
 
 
+def check_plot_folder(path: str | os.PathLike) -> Path:
+    """Check a ``--plot`` folder: it may not exist yet, but its parent must, and it is no file.
+
+    The folder itself is created by the command when it writes its plots, so a run that fails
+    before that leaves nothing behind.
+
+    Raises
+    ------
+    OutputPathError
+        If the path is a file or its parent folder does not exist.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputPathError(f"{p}: --plot names a folder, but this is a file")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not p.exists() and not parent.is_dir():
+        raise OutputPathError(
+            f"{p}: folder '{parent}' does not exist", hint=f"create it first: mkdir -p {parent}"
+        )
+    return p
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
