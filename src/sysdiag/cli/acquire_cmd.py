@@ -4,19 +4,12 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 
 @click.command("acquire")
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Dataset to write (.h5/.hdf5 or .csv).",
-)
+@out_option("Dataset to write (.h5/.hdf5 or .csv).")
 @click.option("--experiment", "-e", help="Use the named entry of acquire.experiments.")
 @click.option(
     "--from",

@@ -6,7 +6,7 @@ import math
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 METHOD_CHOICES = ["h1", "h2", "hv", "etfe", "spa", "periodic"]
 BAND_CHOICES = ["auto", "delta", "montecarlo", "none"]
@@ -23,14 +23,7 @@ MAX_BANDS_SHOWN = 3
     help="Dataset for the non-parametric estimate (repeatable: records are averaged).",
 )
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="frf artifact of the model (.csv); with --data also <stem>_data.csv.",
-)
+@out_option("frf artifact of the model (.csv); with --data also <stem>_data.csv.")
 @click.option(
     "--plot",
     "plot_path",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 TEMPLATE_CHOICES = ["sdof", "rigid_stage", "linear", "modal", "lscf"]
 QUANTITY_CHOICES = ["displacement", "velocity", "acceleration"]
@@ -18,14 +18,7 @@ TRUTH_MATCH = 0.2
 @click.command("extract-params")
 @click.argument("source", metavar="MODEL|FRF|DATA", type=click.Path(dir_okay=False))
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Params artifact to write (.json).",
-)
+@out_option("Params artifact to write (.json).")
 @click.option("--template", type=click.Choice(TEMPLATE_CHOICES), help="What to extract.")
 @click.option(
     "--quantity", type=click.Choice(QUANTITY_CHOICES), help="What the output measures (sdof)."

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 STRUCTURE_CHOICES = ["arx", "armax", "oe", "bj", "poly", "iv", "n4sid", "moesp", "rls"]
 
@@ -28,14 +28,7 @@ def _orders(flag: str, value: str | None):
 @click.command("identify")
 @click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Model artifact to write (.json).",
-)
+@out_option("Model artifact to write (.json).")
 @click.option("--structure", type=click.Choice(STRUCTURE_CHOICES), help="Model structure.")
 @click.option("--na", help="Order of A.")
 @click.option("--nb", help="Order of B (one integer, or a comma list per input).")

@@ -112,3 +112,10 @@ def config_options(f: Callable) -> Callable:
         help="Experiment config (YAML).",
     )(f)
     return f
+
+
+def out_option(help_text: str) -> Callable:
+    """The ``-o/--out FILE`` option naming the artifact a command writes (``out_path``)."""
+    return click.option(
+        "-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False), help=help_text
+    )

@@ -6,7 +6,7 @@ import math
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 METHODS = ["optimize", "simc", "imc", "zn", "manual"]
 
@@ -14,14 +14,7 @@ METHODS = ["optimize", "simc", "imc", "zn", "manual"]
 @click.command("pid")
 @click.argument("model", required=False, type=click.Path(dir_okay=False))
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="PID result (.json): gains, margins, step and disturbance metrics, comparison.",
-)
+@out_option("PID result (.json): gains, margins, step and disturbance metrics, comparison.")
 @click.option(
     "--plot", "plot_dir", type=click.Path(file_okay=False), help="Folder for the plots (PNG)."
 )

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 COMMAND_TYPES = ("doublet", "3211", "step")
 
@@ -22,14 +22,8 @@ COMMAND_TYPES = ("doublet", "3211", "step")
     "(its first input channel). Default: shape.command.type.",
 )
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Shaped command dataset (.csv or .h5): the primary shaper's command and the model's "
-    "response.",
+@out_option(
+    "Shaped command dataset (.csv or .h5): the primary shaper's command and the model's response."
 )
 @click.option(
     "--plot", "plot_dir", type=click.Path(file_okay=False), help="Folder for the plots (PNG)."

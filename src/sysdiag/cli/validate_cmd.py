@@ -4,21 +4,14 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 
 @click.command("validate")
 @click.argument("model_path", metavar="MODEL", type=click.Path(dir_okay=False))
 @click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Validation artifact to write (.json).",
-)
+@out_option("Validation artifact to write (.json).")
 @click.option(
     "--estimation",
     "estimation_path",
