@@ -23,6 +23,7 @@ COMMANDS = {
     "bode": ("sysdiag.cli.bode_cmd", "bode"),
     "extract-params": ("sysdiag.cli.extract_params_cmd", "extract_params"),
     "validate": ("sysdiag.cli.validate_cmd", "validate"),
+    "diagnose": ("sysdiag.cli.diagnose_cmd", "diagnose"),
     "shape": ("sysdiag.cli.shape_cmd", "shape"),
     "pid": ("sysdiag.cli.pid_cmd", "pid"),
 }
