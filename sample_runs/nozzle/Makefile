@@ -6,8 +6,8 @@ CONFIG  := $(ROOT)/configs/nozzle.yaml
 CONFIG_X := $(ROOT)/configs/nozzle-displacement.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify bode params pid clean
-all: acquire identify bode params pid
+.PHONY: all acquire identify bode params diagnose pid clean
+all: acquire identify bode params diagnose pid
 
 acquire: $(RUNS)/data.h5 $(RUNS)/valid.h5 $(RUNS)/pulse.csv $(RUNS)/today.h5 $(RUNS)/data_disp.h5
 
@@ -50,6 +50,18 @@ $(RUNS)/params.json: $(RUNS)/model.json $(CONFIG)
 
 $(RUNS)/params_disp.json: $(RUNS)/model_disp.json $(CONFIG_X)
 	$(SYSDIAG) extract-params $(RUNS)/model_disp.json -c $(CONFIG_X) -o $@
+
+diagnose: $(RUNS)/diagnosis_healthy.json $(RUNS)/diagnosis_today.json
+
+# A healthy day against the baseline: exit 0.
+$(RUNS)/diagnosis_healthy.json: $(RUNS)/model.json $(RUNS)/valid.h5 $(CONFIG)
+	$(SYSDIAG) diagnose --baseline $(RUNS)/model.json $(RUNS)/valid.h5 -c $(CONFIG) -o $@
+
+# The faulty day (stiffness 1 % low): exit 1 is the expected verdict, so make carries on; the
+# artifact names the fault and its size.
+$(RUNS)/diagnosis_today.json: $(RUNS)/model.json $(RUNS)/today.h5 $(CONFIG)
+	-$(SYSDIAG) diagnose --baseline $(RUNS)/model.json $(RUNS)/today.h5 -c $(CONFIG) -o $@ \
+	    --plot $(RUNS)/diagnosis
 
 pid: $(RUNS)/pid.json
 
