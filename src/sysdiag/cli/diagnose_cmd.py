@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, output_options
+from sysdiag.cli.options import Output, config_options, out_option, output_options
 
 
 @click.command("diagnose")
@@ -17,14 +17,7 @@ from sysdiag.cli.options import Output, config_options, output_options
     help="Healthy baseline model artifact (.json, with parameter covariance).",
 )
 @config_options
-@click.option(
-    "-o",
-    "--out",
-    "out_path",
-    required=True,
-    type=click.Path(dir_okay=False),
-    help="Diagnosis artifact (.json); with --calibrate the calibrated model (.json).",
-)
+@out_option("Diagnosis artifact (.json); with --calibrate the calibrated model (.json).")
 @click.option(
     "--plot",
     "plot_dir",
