@@ -5,7 +5,7 @@ Not a test: it prints one table and is run by hand::
     $ python benchmarks/diagnose_scenarios.py [--runs 100] [--healthy-runs 200]
           [--online-runs 100] [--fixed-baseline] [--only nozzle,online,trms] [--seed 0]
 
-Scenarios (see :mod:`sysdiag.diagnosis_scenarios`): the nozzle at 30 dB with 20 s records
+Scenarios (see :mod:`sysdiag.testing.diagnosis_scenarios`): the nozzle at 30 dB with 20 s records
 (healthy, stiffness -1 %, mass +1 %, damping +20 %, sensor gain -2 %, sensor bias 5 % of the
 output RMS), the online case (stiffness -2 % at t = 10 s of 30 s, online detector on) and the
 twin rotor (eq. 11) with 300-sample PRBS records (healthy, actuator gain -5 %). Each run has a
@@ -25,9 +25,9 @@ import time
 
 import numpy as np
 
-from sysdiag.diagnose_config import DiagnoseConfig
-from sysdiag.diagnosis_params import physical
-from sysdiag.diagnosis_scenarios import (
+from sysdiag.diagnosis.config import DiagnoseConfig
+from sysdiag.diagnosis.param_change import physical
+from sysdiag.testing.diagnosis_scenarios import (
     NOZZLE_SCENARIOS,
     baseline,
     run_online,

@@ -6,7 +6,7 @@ Not a test: it prints one table and is run by hand (see ``benchmarks/README.md``
           [--cases arx,armax,oe,n4sid,rls,grid] [--quick]
 
 Data: white Gaussian input (unit variance, seed 1) through fixed polynomial plants simulated with
-``sysdiag.plants.simulate`` (noise seed 2); every tool of a case fits the same record.
+``sysdiag.plants.simulate.simulate`` (noise seed 2); every tool of a case fits the same record.
 
 * ``arx4``: 4th-order ARX, ``A`` with poles ``0.9 e^{+-0.3j}, 0.7 e^{+-1.2j}``,
   ``B = [0.5, 0.3, -0.2, 0.1]``, ``nk = 1``, equation noise ``e / A``, ``std(e) = 0.1``
@@ -199,12 +199,12 @@ def sysdiag_runner(kind: str, orders: dict, jit: bool | None = None):
         cfg = IdentifyConfig(structure="arx", **orders)
         return lambda d: _poly_of(fit_arx(d, cfg)), data
     if kind in ("armax", "oe"):
-        from sysdiag.identify.pem import fit_pem
+        from sysdiag.identify.pem.estimator import fit_pem
 
         cfg = IdentifyConfig(structure=kind, **orders)
         return lambda d: _poly_of(fit_pem(d, cfg)), data
     if kind == "n4sid":
-        from sysdiag.identify.subspace import fit_subspace
+        from sysdiag.identify.subspace.estimators import fit_subspace
 
         cfg = IdentifyConfig(structure="n4sid", **orders)
 
@@ -213,7 +213,7 @@ def sysdiag_runner(kind: str, orders: dict, jit: bool | None = None):
 
         return run_ss, data
     if kind in ("rls", "rpem"):
-        from sysdiag.identify.recursive import fit_recursive
+        from sysdiag.identify.recursive.estimators import fit_recursive
 
         cfg = IdentifyConfig(structure="rls", rls_method=kind, **orders)
         return lambda d: _poly_of(fit_recursive(d, cfg, jit=jit)[0]), data
@@ -420,7 +420,7 @@ def _physical_cpus() -> int | None:
 
 
 def make_data(folder: Path, name: str, n: int) -> Path:
-    from sysdiag.plants import simulate
+    from sysdiag.plants.simulate import simulate
 
     path = folder / f"{name}_{n}.npz"
     if not path.exists():

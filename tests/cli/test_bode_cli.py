@@ -206,7 +206,7 @@ def test_bad_input_is_exit_2_one_line_nothing_left(sysdiag, nozzle, tmp_path, ca
 
 
 def test_failed_plot_leaves_no_partial_output(sysdiag, nozzle, tmp_path, monkeypatch):
-    from sysdiag import plotting
+    from sysdiag.plotting import bode as plotting
 
     def broken(fig, path, fmt):
         Path(path).write_bytes(b"half a picture")

@@ -76,7 +76,7 @@ def test_config_schema_is_json(sysdiag):
 
 
 def test_internal_error_has_no_traceback_without_debug(sysdiag, monkeypatch):
-    import sysdiag.acquire.run as run_mod
+    import sysdiag.pipeline.acquire as run_mod
 
     def boom(*a, **k):
         raise RuntimeError("kaput")

@@ -369,7 +369,7 @@ def test_help_has_examples(sysdiag):
 
 
 def test_a_failure_while_writing_leaves_no_files(sysdiag, trms_model, tmp_path, monkeypatch):
-    import sysdiag.plotting_modal as pm
+    import sysdiag.plotting.modal as pm
 
     def broken(*args, **kwargs):
         raise RuntimeError("renderer exploded")

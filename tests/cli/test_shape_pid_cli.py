@@ -11,7 +11,7 @@ from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.model_io import write_model
 from sysdiag.data import Channel, IOData
-from sysdiag.model import Model, PolyBlock
+from sysdiag.model.types import Model, PolyBlock
 
 EXIT_USAGE, EXIT_ESTIMATION = 2, 3
 TWIN_A = [1, -3.0077, 3.5001, -1.8096, 0.3407]

@@ -12,8 +12,8 @@ import pytest
 
 from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.cli.main import run
-from sysdiag.model import Model, PolyBlock
-from sysdiag.simulate_model import evaluation_start, simulate
+from sysdiag.model.simulate import evaluation_start, simulate
+from sysdiag.model.types import Model, PolyBlock
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 EXIT_OK, EXIT_VERDICT, EXIT_USAGE = 0, 1, 2
@@ -194,11 +194,11 @@ def test_help_has_an_example(sysdiag):
 @pytest.mark.slow
 def test_armax_passes_and_arx_fails_over_seeds_and_fit_gap_distribution(tmp_path):
     """Robustness over noise seeds (core calls on the same config experiments)."""
-    from sysdiag.acquire.run import run_acquire
-    from sysdiag.config import load_config
+    from sysdiag.config.schema import load_config
     from sysdiag.identify.config import IdentifyConfig
     from sysdiag.identify.registry import fit
-    from sysdiag.validation import validate
+    from sysdiag.pipeline.acquire import run_acquire
+    from sysdiag.validation.validate import validate
 
     gaps, passes = [], 0
     for seed in range(N_SEEDS):

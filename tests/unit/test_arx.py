@@ -13,7 +13,7 @@ from sysdiag.identify.arx import arx_triangle, fit_arx, fit_arx_block
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.criteria import information_criteria, nrmse_fit
 from sysdiag.identify.regressors import arx_regressor, max_lag, per_input
-from sysdiag.plants import simulate
+from sysdiag.plants.simulate import simulate
 
 COEF_RTOL = 1e-10  # QR estimate against numpy.linalg.lstsq
 COV_RTOL = 1e-8  # covariance against sigma^2 inv(Phi^T Phi)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from sysdiag.config import config_json_schema, load_config
+from sysdiag.config.schema import config_json_schema, load_config
 from sysdiag.errors import ConfigError
 
 

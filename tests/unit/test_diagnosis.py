@@ -10,27 +10,27 @@ from scipy import stats
 from scipy.signal import lfilter
 
 from sysdiag.data import IOData
-from sysdiag.diagnose_config import DiagnoseConfig
-from sysdiag.diagnosis import alpha_split, check_baseline, check_compatible, diagnose
-from sysdiag.diagnosis_calibration import calibrate, calibrated_model
-from sysdiag.diagnosis_change import _cusum_null, cusum_paths, cusum_test, glr_test
-from sysdiag.diagnosis_isolation import SDOF_SIGNATURES, isolate_sdof
-from sysdiag.diagnosis_params import physical, refit_config, sdof_arrays
-from sysdiag.diagnosis_residuals import (
+from sysdiag.diagnosis.calibration import calibrate, calibrated_model
+from sysdiag.diagnosis.change import _cusum_null, cusum_paths, cusum_test, glr_test
+from sysdiag.diagnosis.config import DiagnoseConfig
+from sysdiag.diagnosis.diagnose import alpha_split, check_baseline, check_compatible, diagnose
+from sysdiag.diagnosis.isolation import SDOF_SIGNATURES, isolate_sdof
+from sysdiag.diagnosis.param_change import physical, refit_config, sdof_arrays
+from sysdiag.diagnosis.residuals import (
     Residuals,
     ljung_box,
     mean_test,
     prediction_errors,
     tail_threshold,
 )
-from sysdiag.diagnosis_scenarios import NOZZLE_CHANNELS, baseline, nozzle_record
-from sysdiag.diagnosis_segment import segment_refit
-from sysdiag.diagnosis_types import DetectorResult, Fault
+from sysdiag.diagnosis.segment import segment_refit
+from sysdiag.diagnosis.types import DetectorResult, Fault
 from sysdiag.errors import InputDataError
-from sysdiag.params import sdof_from_model
+from sysdiag.params.sdof import sdof_from_model
+from sysdiag.testing.diagnosis_scenarios import NOZZLE_CHANNELS, baseline, nozzle_record
 
 ALPHA = 0.01
-#: Relative agreement of the vectorised SDOF map with sysdiag.params (same formulas).
+#: Relative agreement of the vectorised SDOF map with sysdiag.params.sdof (same formulas).
 SDOF_RTOL = 1e-9
 #: Delta-method standard deviations computed two ways (different steps): within 2 %.
 STD_RTOL = 0.02
@@ -232,7 +232,7 @@ def test_new_mode_probe_finds_an_added_resonance():
 
 
 def test_plots_are_written(base, tmp_path):
-    from sysdiag.plotting_diagnosis import save_diagnosis_plots
+    from sysdiag.plotting.diagnosis import save_diagnosis_plots
 
     data = nozzle_record(17, [{"kind": "stiffness", "change": -0.02, "at": 10.0}], 14.0)
     cfg = DiagnoseConfig(online={"enabled": True, "track": True})

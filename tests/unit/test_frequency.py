@@ -25,11 +25,11 @@ from sysdiag.frequency import (
     frf_columns,
     model_frequency_response,
 )
-from sysdiag.frequency_model import _pair_jacobian
+from sysdiag.frequency.model import _pair_jacobian
 from sysdiag.identify.arx import fit_arx
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.model import Model, PolyBlock, StateSpaceBlock
-from sysdiag.plants import discretize, simulate
+from sysdiag.model.types import Model, PolyBlock, StateSpaceBlock
+from sysdiag.plants.simulate import discretize, simulate
 
 EXACT = 1e-10  # model response vs python-control, relative to the largest magnitude
 FD_STEP = 1e-7  # central finite-difference step on the parameters
@@ -116,7 +116,7 @@ def test_identified_model_equals_control_and_names_channels():
 
 
 def _with_parameters(model: Model, theta: np.ndarray) -> Model:
-    """The model with its parameter vector replaced (polynomial layout of sysdiag.model)."""
+    """The model with its parameter vector replaced (polynomial layout of sysdiag.model.types)."""
     values = iter(theta)
 
     def take(n: int) -> np.ndarray:

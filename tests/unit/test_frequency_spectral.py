@@ -1,6 +1,6 @@
 """Non-parametric frequency-response estimates from data, each against a known truth.
 
-Truths: the exact ZOH-discretised plant (``sysdiag.plants.discretize``) evaluated by
+Truths: the exact ZOH-discretised plant (``sysdiag.plants.simulate.discretize``) evaluated by
 python-control, scipy's own Welch estimates, and for the impact-hammer recording the internal
 consistency of H1 and H2.
 
@@ -32,7 +32,7 @@ from sysdiag.frequency import (
     spectral_estimate,
     welch_spectra,
 )
-from sysdiag.plants import discretize, simulate
+from sysdiag.plants.simulate import discretize, simulate
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 IMPACT = DATA / "pyfrf_impact"
@@ -140,7 +140,7 @@ def test_h1_equals_scipy_welch_and_coherence(monkeypatch):
         np.abs(hv.response), np.sqrt(np.abs(fr.response) * np.abs(h2.response)), rtol=1e-12
     )
     np.testing.assert_allclose(np.angle(hv.response), np.angle(fr.response), atol=1e-12)
-    monkeypatch.setattr("sysdiag.frequency_spectra.BLOCK_ELEMENTS", 1000)  # 1 segment a block
+    monkeypatch.setattr("sysdiag.frequency.spectra.BLOCK_ELEMENTS", 1000)  # 1 segment a block
     blocked = spectral_estimate(data, "h1", window="hamming", nperseg=500, noverlap=250)
     np.testing.assert_allclose(blocked.response, fr.response, rtol=SCIPY_EXACT)
     # H1 <= Hv <= H2 in magnitude (coherence <= 1)

@@ -13,7 +13,7 @@ from sysdiag.artifacts.model_io import write_model
 from sysdiag.data import Channel, IOData
 from sysdiag.errors import InputDataError, OutputPathError
 from sysdiag.frequency import model_frequency_response, spectral_estimate
-from sysdiag.model import Model, PolyBlock
+from sysdiag.model.types import Model, PolyBlock
 
 ROUND_TRIP_RTOL = 1e-12  # relative, on every float of the response and its band
 TS = 0.01

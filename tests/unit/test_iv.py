@@ -11,7 +11,7 @@ from sysdiag.errors import EstimationError
 from sysdiag.identify.arx import fit_arx
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.iv import fit_iv, iv4_poly, stabilize
-from sysdiag.plants import simulate
+from sysdiag.plants.simulate import simulate
 
 POLE_TOL = 0.01  # IV4 pole error at 20 dB, N = 5000
 ARX_MIN_BIAS = 0.05  # ARX pole error on the same data (the bias IV removes)

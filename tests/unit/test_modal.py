@@ -1,4 +1,4 @@
-"""Modal analysis of models (sysdiag.modal) and LSCF on FRFs, against known truths."""
+"""Modal analysis of models (sysdiag.modal.analysis) and LSCF on FRFs, against known truths."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from threadpoolctl import threadpool_limits
 from sysdiag.data import Channel, IOData
 from sysdiag.errors import EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.pem import fit_pem
-from sysdiag.modal import (
+from sysdiag.identify.pem.estimator import fit_pem
+from sysdiag.modal.analysis import (
     continuous_pole,
     lscf_fit,
     lsfd_residues,
@@ -22,8 +22,8 @@ from sysdiag.modal import (
     modal_analysis,
     stabilization_chart_data,
 )
-from sysdiag.model import Model, PolyBlock, StateSpaceBlock
-from sysdiag.plants import simulate
+from sysdiag.model.types import Model, PolyBlock, StateSpaceBlock
+from sysdiag.plants.simulate import simulate
 
 SHARED_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 F16_FILE = SHARED_DATA / "f16_gvt" / "F16Data_FullMSine_Level1.mat"

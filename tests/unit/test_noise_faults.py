@@ -9,9 +9,9 @@ from pydantic import TypeAdapter, ValidationError
 from scipy import signal
 
 from sysdiag.errors import ConfigError, InputDataError
-from sysdiag.faults import FaultsConfig, fault_start_sample, parameter_schedule
-from sysdiag.noise import NoiseConfig, filter_h2_norm, generate_noise
-from sysdiag.plants import simulate
+from sysdiag.plants.faults import FaultsConfig, fault_start_sample, parameter_schedule
+from sysdiag.plants.noise import NoiseConfig, filter_h2_norm, generate_noise
+from sysdiag.plants.simulate import simulate
 
 N_PSD = 2**16
 NPERSEG = 256

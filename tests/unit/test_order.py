@@ -14,7 +14,7 @@ from sysdiag.identify.config import GridConfig, IdentifyConfig
 from sysdiag.identify.criteria import information_criteria
 from sysdiag.identify.order import criteria_from_sse, estimate_delay, select_order
 from sysdiag.identify.regressors import output_records
-from sysdiag.plants import simulate
+from sysdiag.plants.simulate import simulate
 
 LOSS_RTOL = 1e-10  # grid (shared factor) against individually fitted models
 COEF_RTOL = 1e-9

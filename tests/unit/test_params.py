@@ -1,4 +1,4 @@
-"""Physical-parameter templates (sysdiag.params) against known truths."""
+"""Physical-parameter templates (sysdiag.params.sdof) against known truths."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ from threadpoolctl import threadpool_limits
 from sysdiag.data import Channel, IOData
 from sysdiag.errors import ConfigError, EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.pem import fit_pem
-from sysdiag.model import Model, PolyBlock, StateSpaceBlock
-from sysdiag.params import (
+from sysdiag.identify.pem.estimator import fit_pem
+from sysdiag.model.delta import model_with_parameters, numerical_jacobian
+from sysdiag.model.types import Model, PolyBlock, StateSpaceBlock
+from sysdiag.params.sdof import (
     bootstrap_intervals,
     damping_from_peak_ratio,
     linear_template_from_data,
@@ -23,8 +24,7 @@ from sysdiag.params import (
     sdof_from_model,
     stiffness_from_static_db,
 )
-from sysdiag.params_delta import model_with_parameters, numerical_jacobian
-from sysdiag.plants import discretize, simulate
+from sysdiag.plants.simulate import discretize, simulate
 
 TS = 0.002
 N_SAMPLES = 10_000  # 20 s

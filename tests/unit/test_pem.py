@@ -10,11 +10,10 @@ import pytest
 
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError, EstimationError
-from sysdiag.identify import pem
+from sysdiag.identify.pem import estimator as pem
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.pem import fit_pem
-from sysdiag.identify.pem_init import arx
-from sysdiag.identify.pem_predictor import (
+from sysdiag.identify.pem.estimator import fit_pem
+from sysdiag.identify.pem.predictor import (
     Orders,
     combine,
     dense_jacobian,
@@ -24,8 +23,9 @@ from sysdiag.identify.pem_predictor import (
     triangularize,
     unpack,
 )
-from sysdiag.plants import simulate
-from sysdiag.signals import generate
+from sysdiag.identify.pem.start import arx
+from sysdiag.plants.simulate import simulate
+from sysdiag.signals.generate import generate
 
 # --- case 1: the nozzle (SDOF, 500 Hz, 20 s, white force, 30 dB white output noise) ---------
 M_TRUE, K_TRUE, C_TRUE, TS_NOZZLE = 2.0, 6000.0, 5.0, 0.002
@@ -406,6 +406,6 @@ def test_config_errors(kwargs, match):
 def test_core_is_silent_and_free_of_cli_libraries(capsys):
     fit_pem(trms_data(0), IdentifyConfig(structure="armax", na=4, nb=4, nc=1))
     assert capsys.readouterr() == ("", "")
-    code = "import sys, sysdiag.identify.pem; print(sorted({'click', 'rich'} & set(sys.modules)))"
+    code = "import sys, sysdiag.identify.pem.estimator; print(sorted({'click', 'rich'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

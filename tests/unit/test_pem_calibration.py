@@ -8,8 +8,8 @@ from scipy import stats
 
 from sysdiag.data import IOData
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.pem import fit_pem
-from sysdiag.plants import simulate
+from sysdiag.identify.pem.estimator import fit_pem
+from sysdiag.plants.simulate import simulate
 
 #: The nozzle of test_pem.py: SDOF m = 2 kg, k = 6000 N/m, c = 5 N s/m at 500 Hz for 20 s,
 #: white Gaussian force, white output noise at 30 dB SNR (same seeds).

@@ -1,4 +1,4 @@
-"""PID design and verification (sysdiag.pid*) against known truths and python-control."""
+"""PID design and verification (sysdiag.pid.loop*) against known truths and python-control."""
 
 from __future__ import annotations
 
@@ -9,15 +9,15 @@ import control
 import numpy as np
 import pytest
 
-from sysdiag.config import load_config
+from sysdiag.config.schema import load_config
 from sysdiag.errors import EstimationError, InputDataError
-from sysdiag.pid import Pid, closed_loop, linear_steps, simulate_loop
-from sysdiag.pid_config import PidConfig
-from sysdiag.pid_metrics import controller_response, loop_margins, step_metrics
-from sysdiag.pid_plant import LoopPlant, plant_from_config
-from sysdiag.pid_run import tune_and_verify
-from sysdiag.pid_tuning import fit_low_order, simc_gains, tune_rule, tune_zn, ultimate_gain
-from sysdiag.pid_verify import tustin_equivalent
+from sysdiag.pid.config import PidConfig
+from sysdiag.pid.loop import Pid, closed_loop, linear_steps, simulate_loop
+from sysdiag.pid.metrics import controller_response, loop_margins, step_metrics
+from sysdiag.pid.plant import LoopPlant, plant_from_config
+from sysdiag.pid.tuning import fit_low_order, simc_gains, tune_rule, tune_zn, ultimate_gain
+from sysdiag.pid.verify import tustin_equivalent
+from sysdiag.pipeline.pid import tune_and_verify
 
 #: Done-when limits of the optimised nozzle loop.
 MS_MAX, PM_MIN, OVERSHOOT_MAX = 1.6, 45.0, 10.0
@@ -225,7 +225,7 @@ def test_rules_refuse_an_unstable_plant(method):
 
 
 def test_optimiser_stabilises_an_unstable_plant():
-    from sysdiag.pid_optimize import tune_optimize
+    from sysdiag.pid.optimize import tune_optimize
 
     plant = _tf_plant([1.0], [1.0, -1.0], 0.01)
     cfg = PidConfig.model_validate({"ts": 0.01, "optimize": {"grid": 12, "starts": 1}})
@@ -236,7 +236,7 @@ def test_optimiser_stabilises_an_unstable_plant():
 
 
 def test_infeasible_limits_are_an_estimation_error():
-    from sysdiag.pid_optimize import tune_optimize
+    from sysdiag.pid.optimize import tune_optimize
 
     plant = _tf_plant([1.0], [1.0, -1.0], 0.01)
     cfg = PidConfig.model_validate({"ts": 0.01, "ms_max": 1.01, "optimize": {"grid": 6}})

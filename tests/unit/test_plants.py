@@ -10,8 +10,8 @@ import pytest
 from pydantic import TypeAdapter, ValidationError
 
 from sysdiag.errors import ConfigError, InputDataError
-from sysdiag.noise import simulate_discrete_ss
-from sysdiag.plants import (
+from sysdiag.plants.noise import simulate_discrete_ss
+from sysdiag.plants.simulate import (
     PlantConfig,
     PolynomialPlant,
     SdofPlant,

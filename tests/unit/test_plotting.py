@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sysdiag.bode_run import model_modes, plot_paths
 from sysdiag.data import Channel, IOData
 from sysdiag.errors import OutputPathError
 from sysdiag.frequency import model_frequency_response, spectral_estimate
-from sysdiag.model import Model, PolyBlock
-from sysdiag.plotting import MODE_GID, MODE_LABEL_GID, bode_figure, pretty_unit, save_figure
+from sysdiag.model.types import Model, PolyBlock
+from sysdiag.pipeline.bode import model_modes, plot_paths
+from sysdiag.plotting.bode import MODE_GID, MODE_LABEL_GID, bode_figure, pretty_unit, save_figure
 
 TS = 0.002
 M, C, K = 2.0, 5.0, 6000.0

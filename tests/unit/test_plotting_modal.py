@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from sysdiag.data import Channel
-from sysdiag.modal import lscf_fit, modal_analysis, stabilization_chart_data
-from sysdiag.model import Model, PolyBlock
-from sysdiag.params_run import pole_zero_data
-from sysdiag.plotting_modal import plot_pole_zero, plot_stabilization
+from sysdiag.modal.analysis import lscf_fit, modal_analysis, stabilization_chart_data
+from sysdiag.model.types import Model, PolyBlock
+from sysdiag.pipeline.extract_params import pole_zero_data
+from sysdiag.plotting.modal import plot_pole_zero, plot_stabilization
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: A rendered figure is far larger than an empty PNG.

@@ -8,12 +8,16 @@ from scipy import signal
 
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError, EstimationError
-from sysdiag.identify import recursive
+from sysdiag.identify.recursive import estimators as recursive
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.recursive import RecursiveTrajectory, fit_recursive, modal_trajectory
-from sysdiag.identify.recursive_kernels import numba_available
-from sysdiag.identify.recursive_run import throughput
-from sysdiag.plants import simulate
+from sysdiag.identify.recursive.estimators import (
+    RecursiveTrajectory,
+    fit_recursive,
+    modal_trajectory,
+)
+from sysdiag.identify.recursive.kernels import numba_available
+from sysdiag.identify.recursive.output import throughput
+from sysdiag.plants.simulate import simulate
 
 # --- tolerances -----------------------------------------------------------------------------
 #: RLS with lambda = 1 against the regularised batch least squares (relative, end of record).

@@ -1,9 +1,9 @@
-"""Command shaping (sysdiag.shaping, sysdiag.shaping_eval) against known truths.
+"""Command shaping (sysdiag.shaping.design, sysdiag.shaping.evaluate) against known truths.
 
 The twin-rotor model of the paper's eq. 11 has one complex pole pair (0.3425 Hz, zeta 0.041)
 and two real poles. Its "first two modes" here are that mode and the second peak of the
 unshaped response's spectrum (the paper read its modes off the response PSD; see
-sysdiag.shaping_eval). The doublet is 1 s wide (5 samples per half): its spectrum peaks at
+sysdiag.shaping.evaluate). The doublet is 1 s wide (5 samples per half): its spectrum peaks at
 0.371 / 1 s = 0.37 Hz, on the mode (shape_run's default rule).
 """
 
@@ -16,9 +16,10 @@ import pytest
 
 from sysdiag.data import Channel
 from sysdiag.errors import ConfigError
-from sysdiag.model import Model, PolyBlock
-from sysdiag.shape_run import model_plant
-from sysdiag.shaping import (
+from sysdiag.model.types import Model, PolyBlock
+from sysdiag.pipeline.shape import model_plant
+from sysdiag.shaping.config import ShapeConfig, ShaperSpec
+from sysdiag.shaping.design import (
     TargetMode,
     design,
     digital_taps,
@@ -28,15 +29,14 @@ from sysdiag.shaping import (
     undamped_residual,
     zv_family,
 )
-from sysdiag.shaping_config import ShapeConfig, ShaperSpec
-from sysdiag.shaping_eval import (
+from sysdiag.shaping.evaluate import (
     evaluate,
     modal_coordinate,
     move_window,
     perturbed_plant,
     residual_ratio,
 )
-from sysdiag.signals import generate
+from sysdiag.signals.generate import generate
 
 TWIN_A = [1, -3.0077, 3.5001, -1.8096, 0.3407]
 TWIN_B = [0.0097, -0.0086, 0.006, 0.0284]

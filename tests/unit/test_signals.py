@@ -8,8 +8,7 @@ from pydantic import TypeAdapter, ValidationError
 from scipy.signal import max_len_seq
 
 from sysdiag.errors import ConfigError
-from sysdiag.signal_summary import pe_order
-from sysdiag.signals import (
+from sysdiag.signals.generate import (
     SIGNAL_TYPES,
     ChirpSignal,
     DoubletSignal,
@@ -27,6 +26,7 @@ from sysdiag.signals import (
     signal_duration,
     summarize,
 )
+from sysdiag.signals.summary import pe_order
 
 # --- tolerances -------------------------------------------------------------------------------
 EXACT = 0.0  # integer-valued or copied samples: bit-exact

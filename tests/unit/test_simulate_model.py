@@ -13,8 +13,7 @@ from sysdiag.data import Channel, IOData
 from sysdiag.errors import InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.registry import fit
-from sysdiag.model import Model, PolyBlock, StateSpaceBlock
-from sysdiag.simulate_model import (
+from sysdiag.model.simulate import (
     noise_impulse_response,
     predict,
     prediction_start,
@@ -22,6 +21,7 @@ from sysdiag.simulate_model import (
     simulate,
     transient_length,
 )
+from sysdiag.model.types import Model, PolyBlock, StateSpaceBlock
 
 SIM_TOL = 1e-10  # relative: two exact linear recursions in floating point
 RESID_TOL = 1e-10  # relative to the RMS error: the same predictor computed twice
@@ -131,7 +131,7 @@ def test_estimate_needs_the_output_and_modes_are_checked():
 
 
 def _spy_pem(monkeypatch):
-    import sysdiag.identify.pem as pem
+    import sysdiag.identify.pem.estimator as pem
 
     captured = []
     original = pem.minimize
@@ -197,7 +197,7 @@ def test_residuals_equal_the_arx_estimators_errors(monkeypatch):
 
 
 def test_residuals_equal_the_subspace_estimators_errors():
-    from sysdiag.identify.subspace import prediction_errors
+    from sysdiag.identify.subspace.estimators import prediction_errors
 
     data = _armax_data(seed=7, n=600)
     model, _ = fit(data, IdentifyConfig(structure="n4sid", order=4))

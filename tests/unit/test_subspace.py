@@ -15,9 +15,9 @@ from threadpoolctl import threadpool_limits
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError, EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.subspace import fit_subspace
-from sysdiag.identify.subspace_hankel import hankel_matrix, r_factor
-from sysdiag.noise import simulate_discrete_ss
+from sysdiag.identify.subspace.estimators import fit_subspace
+from sysdiag.identify.subspace.hankel import hankel_matrix, r_factor
+from sysdiag.plants.noise import simulate_discrete_ss
 
 DRYER = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "daisy_dryer"
 SLICOT = DRYER / "slicot_reference"

@@ -15,19 +15,19 @@ from sysdiag.artifacts.jsonio import dumps
 from sysdiag.data import Channel, IOData
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.registry import fit
-from sysdiag.model import Model, PolyBlock
-from sysdiag.plants import simulate as plant_simulate
-from sysdiag.signals import generate
-from sysdiag.validate_config import ValidateConfig
-from sysdiag.validation import validate
-from sysdiag.validation_residuals import (
+from sysdiag.model.types import Model, PolyBlock
+from sysdiag.plants.simulate import simulate as plant_simulate
+from sysdiag.signals.generate import generate
+from sysdiag.validation.config import ValidateConfig
+from sysdiag.validation.residuals import (
     Segment,
     allowed_outside,
     autocorrelation,
     independence,
     whiteness,
 )
-from sysdiag.validation_signals import psd_comparison, ranges
+from sysdiag.validation.signals import psd_comparison, ranges
+from sysdiag.validation.validate import validate
 
 DATA_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 DRYER = DATA_DIR / "daisy_dryer" / "dryer.dat"
@@ -286,7 +286,7 @@ def test_dryer_too_low_an_order_fails_whiteness_and_adequate_orders_do_much_bett
 
 
 def test_mimo_model_leaves_out_a_pair_that_hardly_moves_its_output(tmp_path):
-    from sysdiag.plotting_validation import write_validation_plots
+    from sysdiag.plotting.validation import write_validation_plots
 
     rng = np.random.default_rng(7)
     u = rng.standard_normal((2000, 2))

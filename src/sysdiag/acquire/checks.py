@@ -25,7 +25,7 @@ from sysdiag.acquire.repairs import (
     resample_record,
     resample_uniform,
 )
-from sysdiag.config_base import StrictModel
+from sysdiag.config.base import StrictModel
 from sysdiag.errors import InputDataError
 
 _MEDIAN_STEPS = 65536

@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from sysdiag.config_base import StrictModel
+from sysdiag.config.base import StrictModel
 from sysdiag.data import QUANTITIES, Channel, column_name
 from sysdiag.errors import ConfigError, InputDataError, SysdiagError
 
@@ -232,7 +232,7 @@ def _guarded(path: str | None, reader, size: int) -> Iterator[Chunk]:
     except SysdiagError:
         raise
     except Exception as exc:
-        from sysdiag.acquire.formats import short
+        from sysdiag.acquire.formats.common import short
 
         raise InputDataError(f"{path or '<source>'}: cannot be read ({short(exc)})") from exc
 
@@ -328,26 +328,26 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
 
 def _reader(fmt: str):
     if fmt == "csv":
-        from sysdiag.acquire.formats import open_csv
+        from sysdiag.acquire.formats.common import open_csv
 
         return open_csv
     if fmt == "lvm":
-        from sysdiag.acquire.formats_lvm import open_lvm
+        from sysdiag.acquire.formats.lvm import open_lvm
 
         return open_lvm
     if fmt == "hdf5":
-        from sysdiag.acquire.formats_hdf5 import open_hdf5
+        from sysdiag.acquire.formats.hdf5 import open_hdf5
 
         return open_hdf5
     if fmt == "mat":
-        from sysdiag.acquire.formats_hdf5 import open_mat
+        from sysdiag.acquire.formats.hdf5 import open_mat
 
         return open_mat
     if fmt == "npy":
-        from sysdiag.acquire.formats_npy import open_npy
+        from sysdiag.acquire.formats.npy import open_npy
 
         return open_npy
-    from sysdiag.acquire.formats_tdms import open_tdms
+    from sysdiag.acquire.formats.tdms import open_tdms
 
     return open_tdms
 

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import numpy as np
 from pydantic import Field
 
-from sysdiag.config_base import StrictModel
+from sysdiag.config.base import StrictModel
 
 Blocks = Iterator[tuple[np.ndarray, np.ndarray]]
 _EMIT = 65536

@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from sysdiag.acquire.importers import Source
-from sysdiag.config_base import StrictModel
+from sysdiag.config.base import StrictModel
 from sysdiag.data import Channel
 from sysdiag.errors import ConfigError, InputDataError
 

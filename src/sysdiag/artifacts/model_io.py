@@ -1,4 +1,4 @@
-"""The model artifact: JSON with the envelope and :meth:`sysdiag.model.Model.to_dict`."""
+"""The model artifact: JSON with the envelope and :meth:`sysdiag.model.types.Model.to_dict`."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from sysdiag.artifacts.atomic import write_text_atomic
 from sysdiag.artifacts.envelope import check_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.errors import InputDataError
-from sysdiag.model import Model
+from sysdiag.model.types import Model
 
 
 def write_model(path: str | os.PathLike, model: Model, envelope: dict) -> Path:

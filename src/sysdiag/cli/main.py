@@ -17,15 +17,15 @@ from sysdiag.errors import SysdiagError
 EXIT_OK, EXIT_VERDICT, EXIT_USAGE, EXIT_ESTIMATION, EXIT_INTERNAL = 0, 1, 2, 3, 4
 
 COMMANDS = {
-    "acquire": ("sysdiag.cli.acquire_cmd", "acquire"),
-    "config": ("sysdiag.cli.config_cmd", "config"),
-    "identify": ("sysdiag.cli.identify_cmd", "identify"),
-    "bode": ("sysdiag.cli.bode_cmd", "bode"),
-    "extract-params": ("sysdiag.cli.extract_params_cmd", "extract_params"),
-    "validate": ("sysdiag.cli.validate_cmd", "validate"),
-    "diagnose": ("sysdiag.cli.diagnose_cmd", "diagnose"),
-    "shape": ("sysdiag.cli.shape_cmd", "shape"),
-    "pid": ("sysdiag.cli.pid_cmd", "pid"),
+    "acquire": ("sysdiag.cli.acquire", "acquire"),
+    "config": ("sysdiag.cli.config", "config"),
+    "identify": ("sysdiag.cli.identify", "identify"),
+    "bode": ("sysdiag.cli.bode", "bode"),
+    "extract-params": ("sysdiag.cli.extract_params", "extract_params"),
+    "validate": ("sysdiag.cli.validate", "validate"),
+    "diagnose": ("sysdiag.cli.diagnose", "diagnose"),
+    "shape": ("sysdiag.cli.shape", "shape"),
+    "pid": ("sysdiag.cli.pid", "pid"),
 }
 
 

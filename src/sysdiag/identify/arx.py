@@ -35,7 +35,7 @@ from sysdiag.identify.regressors import (
     output_records,
     per_input,
 )
-from sysdiag.model import Model, PolyBlock
+from sysdiag.model.types import Model, PolyBlock
 
 DEFAULT_NA = 2
 DEFAULT_NB = 2

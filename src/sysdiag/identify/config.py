@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from sysdiag.config_base import StrictModel
+from sysdiag.config.base import StrictModel
 
 Order = Annotated[int, Field(ge=0)]
 OrderOrList = Order | list[Order]

@@ -44,7 +44,7 @@ from sysdiag.identify.regressors import (
     output_records,
     per_input,
 )
-from sysdiag.model import Model
+from sysdiag.model.types import Model
 
 #: Poles of an intermediate ``A`` beyond this radius are reflected before simulating with it.
 STABLE_RADIUS = 0.999

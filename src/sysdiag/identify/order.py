@@ -25,7 +25,7 @@ from sysdiag.identify.regressors import (
     output_records,
     per_input,
 )
-from sysdiag.model import Model
+from sysdiag.model.types import Model
 
 #: Orders searched when neither the grid nor the config gives them.
 DEFAULT_NA_RANGE = (1, 5)

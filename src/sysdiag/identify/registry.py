@@ -15,7 +15,7 @@ from sysdiag.data import IOData
 from sysdiag.errors import InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.preprocess import preprocess
-from sysdiag.model import Model
+from sysdiag.model.types import Model
 
 ProgressFn = Callable[[int, int | None], None]
 
@@ -65,15 +65,15 @@ def fit(
 
         model = fit_iv(processed, cfg)
     elif structure in ("armax", "oe", "bj", "poly"):
-        from sysdiag.identify.pem import fit_pem
+        from sysdiag.identify.pem.estimator import fit_pem
 
         model = fit_pem(processed, cfg, progress=progress)
     elif structure in ("n4sid", "moesp"):
-        from sysdiag.identify.subspace import fit_subspace
+        from sysdiag.identify.subspace.estimators import fit_subspace
 
         model = fit_subspace(processed, cfg, progress=progress)
     elif structure == "rls":
-        from sysdiag.identify.recursive import fit_recursive
+        from sysdiag.identify.recursive.estimators import fit_recursive
 
         if len(processed) != 1:
             raise InputDataError(f"recursive estimation takes one record, got {len(processed)}")

@@ -1,6 +1,6 @@
 """ARX regressor matrices for one output (MISO block), from one or several records.
 
-Column layout (the parameter order of :class:`sysdiag.model.PolyBlock`)::
+Column layout (the parameter order of :class:`sysdiag.model.types.PolyBlock`)::
 
     phi(t) = [-y(t-1) ... -y(t-na),  u_1(t-nk_1) ... u_1(t-nk_1-nb_1+1),  ...,  u_nu(...)]
 

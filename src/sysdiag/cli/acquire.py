@@ -1,0 +1,223 @@
+"""``sysdiag acquire``: excitation signals, simulated plants, imported or streamed recordings."""
+
+from __future__ import annotations
+
+import click
+
+from sysdiag.cli.options import Output, config_options, out_option, output_options
+
+
+@click.command("acquire")
+@config_options
+@out_option("Dataset to write (.h5/.hdf5 or .csv).")
+@click.option("--experiment", "-e", help="Use the named entry of acquire.experiments.")
+@click.option(
+    "--from",
+    "from_path",
+    type=click.Path(dir_okay=False),
+    help="Import a recording (CSV or headerless text, HDF5, MAT, TDMS, LVM, NPY).",
+)
+@click.option(
+    "--input",
+    "input_cols",
+    multiple=True,
+    metavar="NAME",
+    help="Input column/dataset/variable/channel of the imported file (repeatable).",
+)
+@click.option(
+    "--output",
+    "output_cols",
+    multiple=True,
+    metavar="NAME",
+    help="Output column/dataset/variable/channel of the imported file (repeatable).",
+)
+@click.option("--time", "time_col", metavar="NAME", help="Time column of the imported file.")
+@click.option("--ts", type=float, help="Sample time in s (import, or the system's).")
+@click.option(
+    "--format",
+    "file_format",
+    type=click.Choice(["auto", "csv", "hdf5", "mat", "tdms", "lvm", "npy"]),
+    help="Format of the imported file (default: from its suffix).",
+)
+@click.option(
+    "--serial", "serial_port", metavar="PORT", help="Stream lines 't,u,y' from a serial port."
+)
+@click.option("--baud", type=int, help="Serial baud rate.")
+@click.option("--samples", type=int, help="Serial: number of samples to record.")
+@click.option(
+    "--signal",
+    "signal_type",
+    metavar="TYPE",
+    help="Generate only an excitation of this type (prbs, multisine, chirp, ...).",
+)
+@click.option("--duration", type=float, help="Duration in s (signal, simulation, serial).")
+@click.option("--seed", type=int, help="Random seed.")
+@click.option("--interpolate-nan", is_flag=True, help="Repair NaN samples by interpolation.")
+@click.option("--remove-mean", is_flag=True, help="Remove each channel's mean.")
+@click.option("--detrend", is_flag=True, help="Remove each channel's linear trend.")
+@click.option("--decimate", type=int, help="Decimate by this factor (anti-alias filtered).")
+@click.option(
+    "--resample",
+    "resample_ts",
+    type=float,
+    help="Resample to this uniform sample time (anti-alias filtered).",
+)
+@output_options
+def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_values):
+    """Produce a dataset: generate an excitation, simulate a plant, or import a recording.
+
+    The source is the config's acquire.source (simulate, signal, import, serial), or --from,
+    --serial, --signal on the command line. Recordings are checked for non-uniform or decreasing
+    time stamps, NaN, clipping and constant channels; repairs are applied only when asked.
+
+    \b
+    Simulate the nozzle (spring-mass-damper, accelerometer) from its config:
+    $ sysdiag acquire -c configs/nozzle.yaml -o runs/nozzle/data.h5
+    A validation record from a named experiment:
+    $ sysdiag acquire -c configs/trms.yaml -e validation_3211 -o runs/trms/valid_3211.h5
+    Import a CSV with flags alone, or a headerless text file by column index:
+    $ sysdiag acquire --from rec.csv --input force_N --output accel_m_s2 --ts 0.002 -o data.h5
+    $ sysdiag acquire --from dryer.dat --input 0 --output 1 --ts 0.08 -o dryer.h5
+    A row of a 2-D MATLAB variable (the F-16 ground vibration test):
+    $ sysdiag acquire --from F16Data_SineSw_Level1.mat --input Force --output Acceleration:0 \
+          -o f16.h5
+    An excitation only, for a signal generator:
+    $ sysdiag acquire --signal prbs --ts 0.01 --duration 20 -o prbs.csv
+    Stream a microcontroller's 't,u,y' lines for 10 s:
+    $ sysdiag acquire --serial /dev/ttyACM0 --baud 115200 --duration 10 -o live.h5
+    """
+    from sysdiag.config.schema import load_config
+    from sysdiag.pipeline.acquire import run_acquire
+
+    flags = _flag_overrides(**flag_values)
+    # --signal replaces the excitation section, so it goes first and --set can refine it.
+    first = [f for f in flags if f.startswith(("acquire.source=", "acquire.excitation="))]
+    rest = [f for f in flags if f not in first]
+    cfg = load_config(config_path, [*first, *overrides, *rest])
+    with out.progress("acquire", None) as bar:
+        result = run_acquire(cfg, out_path, experiment, config_path, progress=bar.update)
+    if out.json:
+        out.result_json(result.to_dict())
+        return
+    out.table(_summary_table(result))
+
+
+def _flag_overrides(
+    *,
+    from_path,
+    input_cols,
+    output_cols,
+    time_col,
+    ts,
+    file_format,
+    serial_port,
+    baud,
+    samples,
+    signal_type,
+    duration,
+    seed,
+    interpolate_nan,
+    remove_mean,
+    detrend,
+    decimate,
+    resample_ts,
+) -> list[str]:
+    """Turn explicit flags into ``--set`` items, applied after the config and its overrides."""
+    import json
+
+    sets: list[str] = []
+
+    def put(key, value):
+        sets.append(f"{key}={json.dumps(value)}")
+
+    if from_path:
+        put("acquire.source", "import")
+        put("acquire.import.path", from_path)
+        if input_cols:
+            put("acquire.import.inputs", list(input_cols))
+        if output_cols:
+            put("acquire.import.outputs", list(output_cols))
+        if time_col:
+            put("acquire.import.time", time_col)
+        if ts is not None:
+            put("acquire.import.ts", ts)
+        if file_format:
+            put("acquire.import.format", file_format)
+    elif input_cols or output_cols or time_col or file_format:
+        from sysdiag.errors import UsageError
+
+        raise UsageError("--input/--output/--time/--format name columns of a file given by --from")
+    elif ts is not None:
+        put("system.ts", ts)
+    if serial_port:
+        put("acquire.source", "serial")
+        put("acquire.serial.port", serial_port)
+        if baud:
+            put("acquire.serial.baudrate", baud)
+        if samples:
+            put("acquire.serial.samples", samples)
+        if duration:
+            put("acquire.serial.duration", duration)
+    if signal_type:
+        put("acquire.source", "signal")
+        put("acquire.excitation", [{"type": signal_type}])
+    if duration is not None and not serial_port:
+        put("acquire.duration", duration)
+    if seed is not None:
+        put("acquire.seed", seed)
+    if interpolate_nan:
+        put("acquire.checks.nan", "interpolate")
+    if resample_ts:
+        put("acquire.checks.nonuniform", "resample")
+        put("acquire.repair.resample_ts", resample_ts)
+    for flag, key in ((remove_mean, "remove_mean"), (detrend, "detrend")):
+        if flag:
+            put(f"acquire.repair.{key}", True)
+    if decimate:
+        put("acquire.repair.decimate", decimate)
+    return sets
+
+
+def _summary_table(result):
+    from rich.table import Table
+
+    title = (
+        f"{result.path}: {result.n_samples} samples, ts {result.ts:g} s, "
+        f"{result.n_samples * result.ts:g} s ({result.source})"
+    )
+    table = Table(title=title, title_justify="left")
+    signals = result.summary.get("signals")
+    quality = result.summary.get("quality")
+    if signals:
+        for col in ("input", "signal", "band (Hz)", "crest", "rms", "PE order"):
+            table.add_column(col, justify="right" if col not in ("input", "signal") else "left")
+        for ch, s in zip(result.inputs, signals, strict=False):
+            band = s.get("band_hz") or [float("nan"), float("nan")]
+            table.add_row(
+                ch.column,
+                str(s.get("type", "")),
+                f"{band[0]:.4g} - {band[1]:.4g}",
+                f"{s.get('crest_factor', float('nan')):.3f}",
+                f"{s.get('rms', float('nan')):.4g}",
+                str(s.get("pe_order", "")),
+            )
+        sim = result.summary.get("simulation") or {}
+        snr = (sim.get("noise") or {}).get("snr_db")
+        if snr is not None:
+            table.caption = f"realised SNR (dB): {snr}"
+    elif quality:
+        table.add_column("channel")
+        table.add_column("min", justify="right")
+        table.add_column("max", justify="right")
+        table.add_column("rms", justify="right")
+        for name, st in (quality.get("channels") or {}).items():
+            table.add_row(
+                name,
+                f"{st.get('min', float('nan')):.4g}",
+                f"{st.get('max', float('nan')):.4g}",
+                f"{st.get('rms', float('nan')):.4g}",
+            )
+        notes = [*quality.get("warnings", []), *quality.get("repairs", [])]
+        if notes:
+            table.caption = "; ".join(str(n) for n in notes)
+    return table

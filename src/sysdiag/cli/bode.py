@@ -1,0 +1,203 @@
+"""``sysdiag bode``: a model (and datasets) in, the frf artifact(s) and Bode plot(s) out."""
+
+from __future__ import annotations
+
+import math
+
+import click
+
+from sysdiag.cli.options import Output, config_options, out_option, output_options
+
+METHOD_CHOICES = ["h1", "h2", "hv", "etfe", "spa", "periodic"]
+BAND_CHOICES = ["auto", "delta", "montecarlo", "none"]
+MAX_BANDS_SHOWN = 3
+
+
+@click.command("bode")
+@click.argument("model", type=click.Path(dir_okay=False))
+@click.option(
+    "--data",
+    "data_paths",
+    multiple=True,
+    type=click.Path(dir_okay=False),
+    help="Dataset for the non-parametric estimate (repeatable: records are averaged).",
+)
+@config_options
+@out_option("frf artifact of the model (.csv); with --data also <stem>_data.csv.")
+@click.option(
+    "--plot",
+    "plot_path",
+    type=click.Path(dir_okay=False),
+    help="Bode plot (.png or .svg); one file <stem>_<output>-<input> per pair for MIMO.",
+)
+@click.option("--points", type=int, help="Number of grid frequencies (bode.n_points).")
+@click.option(
+    "--linear/--log", "linear", default=None, help="Linear or log frequency grid (bode.scale)."
+)
+@click.option("--fmin", type=float, help="Lowest grid frequency in Hz (bode.f_min).")
+@click.option("--fmax", type=float, help="Highest grid frequency in Hz, at most Nyquist.")
+@click.option("--band", type=click.Choice(BAND_CHOICES), help="Model band (bode.band).")
+@click.option("--method", type=click.Choice(METHOD_CHOICES), help="Estimate from --data.")
+@click.option("--nperseg", type=int, help="Welch segment length in samples (h1, h2, hv).")
+@click.option("--period", type=int, help="Period in samples (periodic; bode.period_samples).")
+@click.option("--coherence-threshold", type=float, help="Coherence above which a band is coherent.")
+@click.option(
+    "--require-coherence",
+    is_flag=True,
+    help="Exit 3 (instead of a warning) when an output has no coherent band.",
+)
+@output_options
+def bode(
+    model,
+    data_paths,
+    config_path,
+    overrides,
+    out_path,
+    plot_path,
+    points,
+    linear,
+    fmin,
+    fmax,
+    band,
+    method,
+    nperseg,
+    period,
+    coherence_threshold,
+    require_coherence,
+    out: Output,
+):
+    """Frequency response of a model with its confidence band, against the data's estimate.
+
+    The model's response for every channel pair is evaluated on a log (or linear) grid in Hz up
+    to Nyquist, with its 95 % band from the parameter covariance (delta method by default,
+    --band montecarlo, or none). With --data, the H1 estimate (or h2, hv, etfe, spa, periodic)
+    and its coherence are computed from the datasets as well.
+
+    \b
+    Files written (all atomically, none on failure):
+      FRF.csv       the model: freq_hz, then per pair "output/input" mag_db, phase_deg, real,
+                    imag, coherence, mag_db_low/high, phase_deg_low/high, std_mag,
+                    std_phase_deg, band_valid; the envelope in '#' header lines
+                    (pandas.read_csv(path, comment="#") reads it)
+      FRF_data.csv  with --data: the estimate on its own frequencies (Welch bins), same
+                    columns with coherence and random-error band; each file names the other
+                    in its 'companion' header field
+      PLOT          magnitude, phase and coherence against Hz, the model over the data with
+                    its band shaded and its modes marked; one file per pair for MIMO
+
+    The table (and --json) gives per pair the peak and its frequency (the data's within its
+    coherent bands), the DC gain, the modes, the coherent band(s) where the (multiple)
+    coherence of the output exceeds bode.coherence_threshold, and the band methods. An output
+    with no coherent band is a warning, or exit 3 with --require-coherence.
+
+    \b
+    $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/data.h5 -o runs/nozzle/frf.csv \\
+          --plot runs/nozzle/bode.png
+    $ sysdiag bode model.json -o frf.csv --points 2000 --fmin 1 --fmax 100 --band montecarlo
+    $ sysdiag bode model.json --data run1.h5 --data run2.h5 --nperseg 1024 -o frf.csv \\
+          --require-coherence --json
+    $ sysdiag bode model.json --data multisine.h5 --method periodic --period 1000 -o frf.csv
+    """
+    from sysdiag.config.schema import load_config
+    from sysdiag.pipeline.bode import run_bode
+
+    flags = []
+    for key, value in (
+        ("n_points", points),
+        ("f_min", fmin),
+        ("f_max", fmax),
+        ("band", band),
+        ("method", method),
+        ("nperseg", nperseg),
+        ("period_samples", period),
+        ("coherence_threshold", coherence_threshold),
+    ):
+        if value is not None:
+            flags.append(f"bode.{key}={value}")
+    if linear is not None:
+        flags.append(f"bode.scale={'linear' if linear else 'log'}")
+    cfg = load_config(config_path, [*overrides, *flags])
+    result = run_bode(
+        cfg,
+        model,
+        out_path,
+        data_paths=list(data_paths),
+        plot_path=plot_path,
+        require_coherence=require_coherence,
+    )
+    for warning in result["warnings"]:
+        out.warn(warning)
+    if out.json:
+        out.result_json(result["summary"])
+        return
+    for table in summary_tables(result["summary"]):
+        out.table(table)
+
+
+def _num(x, spec: str = ".4g") -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return format(float(x), spec)
+
+
+def _bands_text(bands: list) -> str:
+    if not bands:
+        return "none"
+    shown = [f"{lo:.4g}-{hi:.4g} Hz" for lo, hi in bands[:MAX_BANDS_SHOWN]]
+    more = f" (+{len(bands) - MAX_BANDS_SHOWN} more)" if len(bands) > MAX_BANDS_SHOWN else ""
+    return ", ".join(shown) + more
+
+
+def _band_text(method: str, confidence) -> str:
+    return method if confidence is None else f"{method} {100 * confidence:g} %"
+
+
+def summary_tables(summary: dict) -> list:
+    """The rich tables of a ``bode`` summary: one per channel pair, with a column for the model
+    and one for the data estimate."""
+    from rich.table import Table
+
+    files = summary["files"]
+    written = ", ".join(p for p in [files["frf"], files["frf_data"], *files["plots"]] if p)
+    tables = []
+    last = len(summary["pairs"]) - 1
+    for k, (pair, s) in enumerate(summary["pairs"].items()):
+        m, d = s["model"], s.get("data")
+        title = f"{pair}: {summary['structure']} model ({summary['model']}, ts {summary['ts']:g} s)"
+        caption = f"written: {written}" if k == last else None
+        table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
+        table.add_column("")
+        table.add_column("model")
+        if d is not None:
+            table.add_column(f"data ({d['method']})")
+        modes = ", ".join(f"{x['fn_hz']:.4g} Hz (zeta {x['zeta']:.3g})" for x in m["modes"])
+        rows = [
+            ("peak", _peak(m), _peak(d)),
+            ("DC gain", f"{_num(m['dc_gain'])} ({_num(m['dc_gain_db'], '.1f')} dB)", "-"),
+            ("modes", modes or "none", "-"),
+            (
+                f"coherent band (> {summary['coherence_threshold']:g})",
+                "-",
+                None if d is None else _bands_text(d["coherent_bands"]),
+            ),
+            ("band", _band_text(m["band_method"], m["confidence"]), _band(d)),
+        ]
+        if d is not None and d.get("resolution_hz"):
+            rows.append(("resolution", "-", f"{d['resolution_hz']:.4g} Hz"))
+        for row in rows:
+            if d is not None:
+                table.add_row(*row)
+            elif not row[0].startswith("coherent"):
+                table.add_row(*row[:2])
+        tables.append(table)
+    return tables
+
+
+def _peak(part: dict | None) -> str:
+    if part is None:
+        return "-"
+    return f"{_num(part['peak_db'], '.2f')} dB at {_num(part['peak_hz'])} Hz"
+
+
+def _band(part: dict | None) -> str:
+    return "-" if part is None else _band_text(part["band_method"], part["confidence"])

@@ -1,0 +1,56 @@
+"""``sysdiag config``: check a config file, print the JSON schema."""
+
+from __future__ import annotations
+
+import click
+
+from sysdiag.cli.options import Output, output_options
+
+
+@click.group("config")
+def config():
+    """Check experiment configs and show their schema.
+
+    \b
+    $ sysdiag config check configs/nozzle.yaml
+    $ sysdiag config schema > sysdiag-config.schema.json
+    """
+
+
+@config.command("check")
+@click.argument("path", type=click.Path(dir_okay=False))
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Apply an override.")
+@output_options
+def check(path, overrides, out: Output):
+    """Validate a config file; exit 2 with the dotted key and a hint when it is wrong.
+
+    \b
+    $ sysdiag config check configs/nozzle.yaml
+    $ sysdiag config check configs/nozzle.yaml --set acquire.seed=4 --json
+    """
+    from sysdiag.config.schema import dump_section, load_config
+
+    cfg = load_config(path, list(overrides))
+    if out.json:
+        out.result_json({"file": path, "valid": True, "config": dump_section(cfg)})
+        return
+    sections = [k for k in ("system", "acquire") if k in cfg.model_fields_set]
+    experiments = sorted(cfg.acquire.experiments)
+    out.log(f"{path}: valid", level=0)
+    if sections:
+        out.log(f"  sections: {', '.join(sections)}", level=0)
+    if experiments:
+        out.log(f"  experiments: {', '.join(experiments)}", level=0)
+
+
+@config.command("schema")
+def schema():
+    """Print the JSON schema of a config file on stdout.
+
+    \b
+    $ sysdiag config schema > sysdiag-config.schema.json
+    """
+    from sysdiag.artifacts.jsonio import dumps
+    from sysdiag.config.schema import config_json_schema
+
+    click.echo(dumps(config_json_schema()), nl=False)

@@ -1,0 +1,151 @@
+"""``sysdiag diagnose``: a healthy baseline and today's datasets in, a diagnosis out."""
+
+from __future__ import annotations
+
+import click
+
+from sysdiag.cli.options import Output, config_options, out_option, output_options
+
+
+@click.command("diagnose")
+@click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option(
+    "--baseline",
+    "baseline_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Healthy baseline model artifact (.json, with parameter covariance).",
+)
+@config_options
+@out_option("Diagnosis artifact (.json); with --calibrate the calibrated model (.json).")
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False),
+    help="Folder for the plots: residuals, CUSUM/GLR, online trajectory (one set a dataset).",
+)
+@click.option(
+    "--calibrate",
+    is_flag=True,
+    help="The datasets are healthy records: write a calibrated copy of the baseline.",
+)
+@click.option("--online", is_flag=True, help="Also run the online (recursive) detector.")
+@click.option(
+    "--false-alarm-rate",
+    type=float,
+    help="Overall false-alarm rate of each dataset's verdict (diagnose.false_alarm_rate).",
+)
+@output_options
+def diagnose(
+    data,
+    baseline_path,
+    config_path,
+    overrides,
+    out_path,
+    plot_dir,
+    calibrate,
+    online,
+    false_alarm_rate,
+    out: Output,
+):
+    """Detect, isolate and size faults against a healthy baseline, at a known false-alarm rate.
+
+    Each dataset is compared with the baseline by residual tests (mean and drift, whiteness,
+    variance), change detection inside the record (CUSUM, GLR, with the alarm time), the
+    parameter-change test (the baseline's structure identified again, compared in the model
+    and in the physical parameters m, k, c against both covariances) and, with --online, a
+    recursive estimate with change detection on its trajectory. The false-alarm rate is split
+    over the detectors. A fault is named and sized ("stiffness -1.0 % (95 %: -1.1 to -0.9 %)").
+    Exit 0 when every dataset is healthy, 1 when any has a fault.
+
+    \b
+    $ sysdiag diagnose --baseline runs/nozzle/model.json runs/nozzle/today.h5 \\
+          -c configs/nozzle.yaml -o runs/nozzle/diagnosis.json --plot runs/nozzle/diag
+    Calibrate the thresholds on healthy records first (writes a calibrated baseline):
+    $ sysdiag diagnose --calibrate healthy/*.h5 --baseline runs/nozzle/model.json \\
+          -o runs/nozzle/model_calibrated.json
+    Watch a long record for a change with the recursive estimator:
+    $ sysdiag diagnose --online --baseline model.json long.h5 -o diagnosis.json
+    """
+    from sysdiag.config.schema import load_config
+    from sysdiag.errors import VerdictFailure
+    from sysdiag.pipeline.diagnose import run_diagnose
+
+    flags = []
+    if online:
+        flags.append("diagnose.online.enabled=true")
+    if false_alarm_rate is not None:
+        flags.append(f"diagnose.false_alarm_rate={false_alarm_rate}")
+    cfg = load_config(config_path, [*overrides, *flags])
+    with out.progress("diagnose", len(data)) as bar:
+        result = run_diagnose(
+            cfg,
+            baseline_path,
+            list(data),
+            out_path,
+            config_path=config_path,
+            plot_dir=plot_dir,
+            calibrate=calibrate,
+            progress=bar.update,
+        )
+    for warning in result["warnings"]:
+        if "advisory" in warning:
+            out.log(f"note: {warning}", level=1)
+        else:
+            out.warn(warning)
+    if calibrate:
+        if out.json:
+            out.result_json(result["summary"])
+        else:
+            out.table(_calibration_table(result["calibration"], out_path))
+        return
+    diag = result["diagnosis"]
+    if out.json:
+        out.result_json(result["summary"])
+    else:
+        out.table(_diagnosis_table(diag))
+    if diag.verdict == "fault":
+        bad = [d for d in diag.datasets if d.verdict == "fault"]
+        first = bad[0].faults[0].label() if bad[0].faults else "fault"
+        raise VerdictFailure(
+            f"diagnosis: fault in {len(bad)} of {len(diag.datasets)} dataset(s); "
+            f"{bad[0].source}: {first}"
+        )
+
+
+def _diagnosis_table(diag):
+    from pathlib import Path
+
+    from rich.table import Table
+
+    table = Table(title=f"diagnosis: {diag.verdict}")
+    table.add_column("dataset", overflow="fold")
+    for col in ("verdict", "fault (95 % interval)", "detectors", "alarm at"):
+        table.add_column(col)
+    for d in diag.datasets:
+        faults = "\n".join(f.label() for f in d.faults) or "-"
+        alarm = d.alarm_time
+        table.add_row(
+            Path(d.source).name,
+            d.verdict,
+            faults,
+            ", ".join(d.alarms()) or "-",
+            "-" if alarm is None else f"{alarm:.3f} s",
+        )
+    return table
+
+
+def _calibration_table(block, out_path):
+    from rich.table import Table
+
+    table = Table(title=f"calibration on {block['n_records']} healthy records -> {out_path}")
+    for col in ("detector", "mean statistic", "null mean", "threshold factor"):
+        table.add_column(col)
+    for name, d in block["detectors"].items():
+        table.add_row(name, f"{d['mean_statistic']:.4g}", f"{d['null_mean']:.4g}",
+                      f"{d['inflation']:.3g}")  # fmt: skip
+    var = block.get("variance")
+    if var:
+        spread = ", ".join(f"{s:.3g}" for s in var["log_ratio_std"])
+        table.add_row("variance", "log-ratio spread", spread, "calibrated")
+    return table

@@ -1,0 +1,363 @@
+"""``sysdiag extract-params``: a model, frf or dataset in, a params artifact out."""
+
+from __future__ import annotations
+
+import click
+
+from sysdiag.cli.options import Output, config_options, out_option, output_options
+
+TEMPLATE_CHOICES = ["sdof", "rigid_stage", "linear", "modal", "lscf"]
+QUANTITY_CHOICES = ["displacement", "velocity", "acceleration"]
+METHOD_CHOICES = ["model", "frf-reading", "both"]
+#: Rows of the SDOF table, in order.
+SDOF_ROWS = ("m", "k", "c", "fn_hz", "zeta")
+#: An estimated mode is compared with the truth mode nearest in frequency within this fraction.
+TRUTH_MATCH = 0.2
+
+
+@click.command("extract-params")
+@click.argument("source", metavar="MODEL|FRF|DATA", type=click.Path(dir_okay=False))
+@config_options
+@out_option("Params artifact to write (.json).")
+@click.option("--template", type=click.Choice(TEMPLATE_CHOICES), help="What to extract.")
+@click.option(
+    "--quantity", type=click.Choice(QUANTITY_CHOICES), help="What the output measures (sdof)."
+)
+@click.option(
+    "--method",
+    type=click.Choice(METHOD_CHOICES),
+    help="SDOF from a model: pole/gain map, the paper's FRF reading, or both side by side.",
+)
+@click.option(
+    "--band", nargs=2, type=float, metavar="LOW HIGH", help="Frequency band of a frf in Hz."
+)
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False),
+    help="Folder for the PNGs: pole-zero map (model), stabilization chart (lscf).",
+)
+@output_options
+def extract_params(
+    source,
+    config_path,
+    overrides,
+    out_path,
+    template,
+    quantity,
+    method,
+    band,
+    plot_dir,
+    out: Output,
+):
+    """Extract physical (m, k, c) or modal parameters with 95 % intervals.
+
+    The input's kind decides the templates: a model (.json) gives sdof (m, k, c, fn, zeta by
+    the exact pole/gain map and by the paper's FRF reading, side by side) or modal (modes,
+    time constants, zeros, delay); a frf (.csv from bode) gives lscf (stabilization chart) or
+    sdof by reading the measured curve; a dataset gives rigid_stage or linear (the equation in
+    extract_params.equation). When the config holds the simulated plant, the table shows the
+    truth and the error of each estimate.
+
+    \b
+    The nozzle's m, k, c from its OE model, both methods, with the truth of the config:
+    $ sysdiag extract-params runs/nozzle/model.json -c configs/nozzle.yaml \\
+          -o runs/nozzle/params.json
+    Modes, time constants and zeros of the twin rotor, with its pole-zero map:
+    $ sysdiag extract-params runs/trms/model.json -c configs/trms.yaml --template modal \\
+          -o runs/trms/modal.json --plot runs/trms/plots
+    LSCF stabilization chart of a measured FRF between 2 and 40 Hz:
+    $ sysdiag extract-params runs/nozzle/frf_data.csv --template lscf --band 2 40 \\
+          -o runs/nozzle/lscf.json --plot runs/nozzle/plots
+    A user template on time data:
+    $ sysdiag extract-params data.h5 --template linear \\
+          --set 'extract_params.equation=force = m*d2(disp)/dt2 + c*d(disp)/dt + k*disp' \\
+          -o params.json
+
+    Exit codes: 2 for the wrong artifact kind, a template that does not fit the input or a
+    quantity that contradicts it; 3 when no oscillatory mode, coherent band or stable pole
+    is found.
+    """
+    import json
+
+    from sysdiag.config.schema import load_config
+    from sysdiag.pipeline.extract_params import run_extract_params
+
+    flags = []
+    for key, value in (("template", template), ("quantity", quantity), ("method", method)):
+        if value:
+            flags.append(f"extract_params.{key}={value}")
+    if band:
+        flags.append(f"extract_params.band_hz={json.dumps(list(band))}")
+    cfg = load_config(config_path, [*overrides, *flags])
+    result = run_extract_params(cfg, source, out_path, config_path=config_path, plot_dir=plot_dir)
+    for warning in result["warnings"]:
+        out.warn(warning)
+    for path in result["plots"]:
+        out.log(f"wrote {path}", level=1)
+    if out.json:
+        out.result_json(result["payload"])
+        return
+    for table in params_tables(result["payload"]):
+        out.table(table)
+
+
+# --- tables -------------------------------------------------------------------------------------
+
+
+def _fmt(x, spec: str = ".5g") -> str:
+    if x is None:
+        return "-"
+    return format(float(x), spec)
+
+
+def _ci(p: dict | None) -> str:
+    ci = None if p is None else p.get("ci95")
+    return "-" if not ci else f"[{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
+def _err(e) -> str:
+    return "-" if e is None else f"{e:+.3f} %"
+
+
+def _z(v) -> str:
+    if isinstance(v, (int, float)):
+        return _fmt(v)
+    re, im = v
+    return _fmt(re) if im == 0 else f"{_fmt(re)} {'+-'[im < 0]} {_fmt(abs(im))}j"
+
+
+def params_tables(payload: dict) -> list:
+    """Rich tables for a person reading the params artifact (see the command's help)."""
+    tables = []
+    template = payload["template"]
+    if template == "sdof":
+        tables.append(_sdof_table(payload))
+    elif template == "lscf":
+        tables.append(_lscf_table(payload))
+    elif template != "modal":
+        tables.append(_generic_table(payload))
+    if "modal" in payload:
+        tables.extend(_modal_tables(payload))
+    checks = [*payload.get("checks", []), *payload.get("frf_reading", {}).get("checks", [])]
+    if checks:
+        tables.append(_checks_table(sorted(set(checks), key=checks.index)))
+    return tables
+
+
+def _title(payload: dict) -> str:
+    parts = [f"{payload['input']['path']} ({payload['input']['kind']}): {payload['template']}"]
+    if payload.get("quantity"):
+        parts.append(payload["quantity"])
+    if payload.get("band"):
+        lo, hi = payload["band"]["band_hz"]
+        parts.append(f"band {lo:g}-{hi:g} Hz ({payload['band']['from']})")
+    return ", ".join(parts)
+
+
+def _table(title: str):
+    from rich import box
+    from rich.table import Table
+
+    return Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+
+
+def _sdof_table(payload: dict):
+    """m, k, c, fn, zeta: the truth, then per method a cell 'value error / 95 % interval'."""
+    truth = payload.get("truth")
+    errs = (truth or {}).get("error_percent", {})
+    method = payload.get("method", "model")
+    blocks = [
+        ("model" if method == "both" else method, payload["parameters"], errs.get("parameters"))
+    ]
+    if method == "both":
+        blocks.append(
+            ("frf-reading", payload["frf_reading"]["parameters"], errs.get("frf_reading"))
+        )
+    table = _table(_title(payload))
+    table.add_column("parameter", no_wrap=True)
+    table.add_column("unit", no_wrap=True)
+    if truth:
+        table.add_column("truth", justify="right", no_wrap=True)
+    for name, _, _ in blocks:
+        table.add_column(name, justify="right", no_wrap=True)
+    for row in SDOF_ROWS:
+        cells = [row, payload["parameters"][row]["unit"]]
+        if truth:
+            cells.append(_fmt(truth["values"].get(row)))
+        for _, params, err in blocks:
+            value = _fmt(params[row]["value"])
+            if err is not None:
+                value += f"  {_err(err.get(row))}"
+            cells.append(f"{value}\n{_ci(params[row])}")
+        table.add_row(*cells)
+    table.caption = "each cell: value" + ("  error vs truth" if truth else "")
+    table.caption += " / 95 % interval" + (f"; truth: {truth['source']}" if truth else "")
+    return table
+
+
+def _generic_table(payload: dict):
+    truth = payload.get("truth")
+    err = (truth or {}).get("error_percent", {}).get("parameters", {})
+    table = _table(_title(payload))
+    for col in ("parameter", "unit", "value", "95 % interval", "std"):
+        table.add_column(
+            col, justify="left" if col in ("parameter", "unit") else "right", no_wrap=True
+        )
+    if err:
+        table.add_column("truth", justify="right", no_wrap=True)
+        table.add_column("error", justify="right", no_wrap=True)
+    for name, p in payload["parameters"].items():
+        cells = [name, p["unit"], _fmt(p["value"]), _ci(p), _fmt(p.get("std"), ".3g")]
+        if err:
+            cells += [_fmt(truth["values"].get(name)), _err(err.get(name))]
+        table.add_row(*cells)
+    methods = sorted({p["method"] for p in payload["parameters"].values()})
+    table.caption = "method: " + "; ".join(methods)
+    return table
+
+
+def _nearest(items: list[dict], key: str, target: complex):
+    if not items:
+        return None
+    return min(items, key=lambda it: abs(_as_complex(it[key]) - target))
+
+
+def _as_complex(v) -> complex:
+    return complex(v) if isinstance(v, (int, float)) else complex(*v)
+
+
+def _vs(est, truth) -> str:
+    """``truth (error %)``."""
+    if truth is None:
+        return "-"
+    pct = "" if not truth or est is None else f" ({100 * (est - truth) / truth:+.2f} %)"
+    return f"{_fmt(truth)}{pct}"
+
+
+def _lscf_table(payload: dict):
+    lscf = payload["lscf"]
+    table = _table(_title(payload))
+    for col in ("mode", "fn [Hz]", "zeta", "orders"):
+        table.add_column(col, justify="left" if col == "mode" else "right", no_wrap=True)
+    truth_modes = _truth_channel(payload).get("modes", [])
+    if truth_modes:
+        table.add_column("truth (error)", justify="right", no_wrap=True)
+    for k, m in enumerate(lscf["selected"], 1):
+        fp, zp = payload["parameters"][f"mode{k}_fn_hz"], payload["parameters"][f"mode{k}_zeta"]
+        cells = [
+            str(k),
+            f"{_fmt(m['freq_hz'])}\n{_ci(fp)}",
+            f"{_fmt(m['damping_ratio'])}\n{_ci(zp)}",
+            str(m["n_orders"]),
+        ]
+        if truth_modes:
+            t = _match_mode(truth_modes, m["freq_hz"])
+            cells.append(
+                "-"
+                if t is None
+                else f"{_vs(m['freq_hz'], t['freq_hz'])}\n"
+                f"{_vs(m['damping_ratio'], t['damping_ratio'])}"
+            )
+        table.add_row(*cells)
+    table.caption = (
+        f"orders {lscf['orders'][0]}-{lscf['orders'][-1]}; a mode is stable in "
+        f"{lscf['min_orders']}+ orders; interval = value +/- 1.96 spread"
+    )
+    return table
+
+
+def _match_mode(modes: list[dict], freq_hz: float) -> dict | None:
+    """The truth mode nearest in frequency, if within ``TRUTH_MATCH`` of it."""
+    t = min(modes, key=lambda tm: abs(tm["freq_hz"] - freq_hz))
+    return t if abs(t["freq_hz"] - freq_hz) <= TRUTH_MATCH * t["freq_hz"] else None
+
+
+def _truth_channel(payload: dict, pair: str | None = None) -> dict:
+    modal = (payload.get("truth") or {}).get("modal")
+    if not modal or not modal.get("channels"):
+        return {}
+    chans = modal["channels"]
+    if pair in chans:
+        return chans[pair]
+    return next(iter(chans.values())) if len(chans) == 1 else {}
+
+
+def _pm(value, std) -> str:
+    return _fmt(value) + ("" if std is None else f"\n+/-{_fmt(std, '.2g')}")
+
+
+def _modal_tables(payload: dict) -> list:
+    """Per channel pair: modes (fn, zeta), real poles (tau) and delay; then the zeros."""
+    tables = []
+    modal = payload["modal"]
+    for pair, ch in modal["channels"].items():
+        truth = _truth_channel(payload, pair)
+        table = _table(f"modal analysis {pair} ({modal['structure']}, ts {modal['ts']:g} s)")
+        flagged = any(m["flags"] for m in ch["modes"]) or any(p["flags"] for p in ch["real_poles"])
+        for col in ("pole", "z", "fn Hz | tau s", "zeta"):
+            table.add_column(col, justify="left" if col == "pole" else "right", no_wrap=True)
+        if truth:
+            table.add_column("truth (error)", justify="right", no_wrap=True)
+        if flagged:
+            table.add_column("flags")
+        for k, m in enumerate(ch["modes"], 1):
+            cells = [
+                f"mode {k}",
+                _z(m["pole_z"]),
+                _pm(m["freq_hz"], m.get("freq_std_hz")),
+                _pm(m["damping_ratio"], m.get("damping_std")),
+            ]
+            if truth:
+                t = _nearest(truth.get("modes", []), "pole_z", _as_complex(m["pole_z"]))
+                cells.append(
+                    "-"
+                    if t is None
+                    else f"{_vs(m['freq_hz'], t['freq_hz'])}\n"
+                    f"{_vs(m['damping_ratio'], t['damping_ratio'])}"
+                )
+            table.add_row(*cells, *(["; ".join(m["flags"])] if flagged else []))
+        for k, p in enumerate(ch["real_poles"], 1):
+            cells = [f"{p['kind']} {k}", _z(p["pole_z"]), _fmt(p["tau_s"]), ""]
+            if truth:
+                t = _nearest(truth.get("real_poles", []), "pole_z", complex(p["pole_z"]))
+                cells.append("-" if t is None else _vs(p["tau_s"], t["tau_s"]))
+            table.add_row(*cells, *(["; ".join(p["flags"])] if flagged else []))
+        cells = ["delay", f"{ch['delay_samples']} sample(s)", _fmt(ch["delay_s"]), ""]
+        if truth:
+            cells.append(f"{truth['delay_samples']} sample(s)")
+        table.add_row(*cells, *([""] if flagged else []))
+        table.caption = "tau: time constant of a real pole; fn, zeta: +/- 1 std"
+        if ch["poles_at_origin"]:
+            table.caption += f"; {ch['poles_at_origin']} pole(s) at z = 0"
+        if truth:
+            table.caption += f"; truth: {payload['truth']['source']}"
+        tables.append(table)
+        if ch["zeros"]:
+            tables.append(_zeros_table(pair, ch, truth))
+    return tables
+
+
+def _zeros_table(pair: str, ch: dict, truth: dict):
+    table = _table(f"zeros {pair}")
+    for col in ("zero", "z", "|z|"):
+        table.add_column(col, justify="left" if col == "zero" else "right", no_wrap=True)
+    if truth:
+        table.add_column("truth", justify="right", no_wrap=True)
+    table.add_column("flags")
+    for k, z in enumerate(ch["zeros"], 1):
+        cells = [f"zero {k}", _z(z["zero_z"]), _fmt(z["magnitude"])]
+        if truth:
+            t = _nearest(truth.get("zeros", []), "zero_z", _as_complex(z["zero_z"]))
+            cells.append("-" if t is None else _z(t["zero_z"]))
+        table.add_row(*cells, "; ".join(z["flags"]) or "minimum phase")
+    return table
+
+
+def _checks_table(checks: list[str]):
+    table = _table("checks")
+    table.show_header = False
+    table.add_column("finding")
+    for line in checks:
+        table.add_row(line)
+    return table

@@ -1,0 +1,137 @@
+"""``sysdiag identify``: datasets in, a model artifact out."""
+
+from __future__ import annotations
+
+import click
+
+from sysdiag.cli.options import Output, config_options, out_option, output_options
+
+STRUCTURE_CHOICES = ["arx", "armax", "oe", "bj", "poly", "iv", "n4sid", "moesp", "rls"]
+
+
+def _orders(flag: str, value: str | None):
+    """``"2"`` -> 2, ``"2,3"`` -> [2, 3] (one entry per input)."""
+    if value is None:
+        return None
+    parts = [p.strip() for p in value.split(",")]
+    try:
+        nums = [int(p) for p in parts]
+    except ValueError as exc:
+        from sysdiag.errors import UsageError
+
+        raise UsageError(
+            f"--{flag}: '{value}' is not an integer or a comma list of integers (one per input)"
+        ) from exc
+    return nums[0] if len(nums) == 1 else nums
+
+
+@click.command("identify")
+@click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@config_options
+@out_option("Model artifact to write (.json).")
+@click.option("--structure", type=click.Choice(STRUCTURE_CHOICES), help="Model structure.")
+@click.option("--na", help="Order of A.")
+@click.option("--nb", help="Order of B (one integer, or a comma list per input).")
+@click.option("--nc", help="Order of C.")
+@click.option("--nd", help="Order of D.")
+@click.option("--nf", help="Order of F (integer or comma list per input).")
+@click.option("--nk", help="Input delay in samples (integer or comma list per input).")
+@click.option("--order", type=int, help="State dimension of a subspace model.")
+@click.option("--grid", is_flag=True, help="Search the orders of identify.grid (ARX).")
+@click.option(
+    "--estimate-delay",
+    "estimate_delays",
+    is_flag=True,
+    help="Estimate each input's delay from the impulse response and use it as nk.",
+)
+@click.option(
+    "--export",
+    "export_path",
+    type=click.Path(dir_okay=False),
+    help="Also export the model for MATLAB (.mat: num/den and A,B,C,D).",
+)
+@click.option(
+    "--trajectory",
+    "trajectory_path",
+    type=click.Path(dir_okay=False),
+    help="Recursive estimation: write the parameter trajectory dataset (.h5/.csv).",
+)
+@click.option(
+    "--threads", type=int, default=1, show_default=True, help="BLAS threads for the linear algebra."
+)
+@output_options
+def identify(
+    data,
+    config_path,
+    overrides,
+    out_path,
+    structure,
+    na,
+    nb,
+    nc,
+    nd,
+    nf,
+    nk,
+    order,
+    grid,
+    estimate_delays,
+    export_path,
+    trajectory_path,
+    threads,
+    out: Output,
+):
+    """Identify a model from one or more datasets (several = one multi-experiment estimate).
+
+    The structure and orders come from the config's identify section, --set, or the flags.
+    The model artifact holds the structure, orders, delays, coefficients, Ts, noise variance,
+    parameter covariance, loss, AIC/FPE and the poles and zeros of every channel pair.
+
+    \b
+    Output-error model of the nozzle, exported for MATLAB too:
+    $ sysdiag identify runs/nozzle/data.h5 -c configs/nozzle.yaml --structure oe --nb 2 --nf 2 \\
+          --nk 1 -o runs/nozzle/model.json --export runs/nozzle/model.mat
+    ARMAX of the twin rotor from its PRBS record:
+    $ sysdiag identify runs/trms/estimation.h5 --structure armax --na 4 --nb 4 --nc 1 --nk 1 \\
+          -o runs/trms/model.json
+    Subspace model of order 4, and an ARX order search:
+    $ sysdiag identify dryer.h5 --structure n4sid --order 4 -o dryer_ss.json
+    $ sysdiag identify data.h5 --grid --set identify.grid.na=[1,6] --set identify.grid.nb=[1,6] \\
+          -o best.json
+    """
+    import json
+
+    from sysdiag.config.schema import load_config
+    from sysdiag.pipeline.identify import run_identify
+
+    flags = []
+    if structure:
+        flags.append(f"identify.structure={structure}")
+    for key, value in (("na", na), ("nb", nb), ("nc", nc), ("nd", nd), ("nf", nf), ("nk", nk)):
+        parsed = _orders(key, value)
+        if parsed is not None:
+            flags.append(f"identify.{key}={json.dumps(parsed)}")
+    if order is not None:
+        flags.append(f"identify.order={order}")
+    cfg = load_config(config_path, [*overrides, *flags])
+    with out.progress("identify", None) as bar:
+        result = run_identify(
+            cfg,
+            list(data),
+            out_path,
+            config_path=config_path,
+            export_path=export_path,
+            trajectory_path=trajectory_path,
+            threads=threads,
+            grid=grid,
+            estimate_delays=estimate_delays,
+            progress=bar.update,
+        )
+    for warning in result["warnings"]:
+        out.warn(warning)
+    if out.json:
+        out.result_json(result["summary"])
+        return
+    from sysdiag.cli.views.identify import model_tables
+
+    for table in model_tables(result):
+        out.table(table)

@@ -1,0 +1,178 @@
+"""``sysdiag validate``: a model and datasets in, the validation artifact out; exit 1 on failure."""
+
+from __future__ import annotations
+
+import click
+
+from sysdiag.cli.options import Output, config_options, out_option, output_options
+
+
+@click.command("validate")
+@click.argument("model_path", metavar="MODEL", type=click.Path(dir_okay=False))
+@click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@config_options
+@out_option("Validation artifact to write (.json).")
+@click.option(
+    "--estimation",
+    "estimation_path",
+    type=click.Path(dir_okay=False),
+    help="The estimation dataset (recognised among DATA by its content otherwise).",
+)
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="Folder for PNG plots.")
+@click.option("--max-lag", type=int, help="Largest correlation lag M (validate.max_lag).")
+@click.option("--horizon", type=int, help="k of the k-step prediction fit (validate.horizon).")
+@click.option(
+    "--min-fit", type=float, help="Least simulation fit in % on every validation dataset."
+)
+@click.option(
+    "--initial-state",
+    type=click.Choice(["estimate", "zero", "discard"]),
+    help="Initial state of simulation and prediction (validate.initial_state).",
+)
+@output_options
+def validate(
+    model_path,
+    data,
+    config_path,
+    overrides,
+    out_path,
+    estimation_path,
+    plot_dir,
+    max_lag,
+    horizon,
+    min_fit,
+    initial_state,
+    out: Output,
+):
+    """Validate a model: residual tests, cross-validation fit, PSD, coherence, model checks.
+
+    Whiteness (residual autocorrelation with its 95 % band and Ljung-Box) and independence
+    (residual-input cross-correlation) decide the verdict by default (validate.require);
+    --min-fit adds the simulation fit on every validation dataset. The artifact holds each
+    test's statistic, threshold and pass/fail, per dataset too, and the verdict. Exit 0 when the
+    verdict passes, 1 when it fails (after writing the artifact).
+
+    \b
+    Twin rotor: ARMAX model, estimation record recognised among the data:
+    $ sysdiag validate runs/trms/model.json runs/trms/estimation.h5 runs/trms/valid_3211.h5 \\
+          runs/trms/valid_doublet.h5 -c configs/trms.yaml -o runs/trms/validation.json \\
+          --plot runs/trms/validation
+    A fit requirement and a 5-step prediction:
+    $ sysdiag validate model.json valid.h5 --min-fit 80 --horizon 5 -o validation.json --json
+    """
+    from sysdiag.config.schema import load_config
+    from sysdiag.errors import VerdictFailure
+    from sysdiag.pipeline.validate import run_validate
+
+    flags = []
+    for key, value in (
+        ("max_lag", max_lag),
+        ("horizon", horizon),
+        ("min_fit_percent", min_fit),
+        ("initial_state", initial_state),
+    ):
+        if value is not None:
+            flags.append(f"validate.{key}={value}")
+    cfg = load_config(config_path, [*overrides, *flags])
+    with out.progress("validate", None):
+        result = run_validate(
+            cfg,
+            model_path,
+            list(data),
+            out_path,
+            config_path=config_path,
+            estimation_path=estimation_path,
+            plot_dir=plot_dir,
+        )
+    report = result["report"]
+    if out.json:
+        out.result_json({"path": result["path"], "plots": result["plots"], **result["payload"]})
+    else:
+        for table in _tables(report, result["path"]):
+            out.table(table)
+    if report.failed:
+        raise VerdictFailure(
+            f"validation failed: {', '.join(report.failed)} (see {result['path']})",
+            hint="the tables list each test's statistic and threshold",
+        )
+
+
+def _fmt(x, spec: str = ".4g") -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, float | int):
+        return format(x, spec)
+    if isinstance(x, list):
+        return _fmt(x[0], spec) if len(x) == 1 else ", ".join(_fmt(v, spec) for v in x)
+    return str(x)
+
+
+def _tables(report, path: str):
+    from rich.table import Table
+
+    verdict = "[green]PASS[/]" if report.passed else "[red]FAIL[/]"
+    tests = Table(title=f"{path}: validation {verdict}", title_justify="left")
+    for col in ("test", "statistic", "threshold", "result", "required"):
+        tests.add_column(col, justify="left" if col == "test" else "right")
+    for name, t in report.tests.items():
+        result = "[green]pass[/]" if t.passed else "[red]fail[/]"
+        tests.add_row(
+            name, _fmt(t.statistic), _fmt(t.threshold), result, "yes" if t.required else ""
+        )
+    k = report.tests["fit"].details.get("horizon", 1)
+    fits = Table(title="fit per dataset", title_justify="left")
+    for col in ("dataset", "role", "sim fit %", f"{k}-step fit %", "RMS sim"):
+        fits.add_column(col, justify="left" if col in ("dataset", "role") else "right")
+    resid = Table(
+        title="residuals per dataset",
+        title_justify="left",
+        caption="* used by the residual tests (pooled)",
+    )
+    for col in ("dataset", "ACF lag 1", "Ljung-Box p", "white", "CCF p", "indep"):
+        resid.add_column(col, justify="left" if col == "dataset" else "right")
+    for r in report.datasets:
+        units = [u for u in r.fit["output_units"] if u]
+        fits.add_row(
+            r.name,
+            r.role,
+            _fmt(r.fit["simulation_percent"], ".1f"),
+            _fmt(r.fit["prediction_percent"], ".1f"),
+            _fmt(r.fit["rms_simulation"], ".3g") + (f" {units[0]}" if len(units) == 1 else ""),
+        )
+        white = list(r.whiteness.values())
+        indep = list(r.independence.values())
+        resid.add_row(
+            r.name + (" *" if r.in_residual_tests else ""),
+            _fmt([w["lag1"] for w in white], ".3f"),
+            _fmt([w["p_value"] for w in white], ".3g"),
+            _passes([w["passed"] for w in white]),
+            _fmt([d["p_value"] for d in indep], ".3g"),
+            _passes([d["passed"] for d in indep]),
+        )
+    samp = report.sampling
+    sampling = Table(title="sampling rate", title_justify="left")
+    for col in ("diagnosis", "fs Hz", "bandwidth Hz", "fs/bandwidth", "recommended fs Hz"):
+        sampling.add_column(col, justify="right")
+    sampling.add_row(
+        str(samp.get("diagnosis", "-")).replace("_", " "),
+        _fmt(samp.get("fs_hz")),
+        _fmt(samp.get("bandwidth_hz")),
+        _fmt(samp.get("ratio")),
+        _fmt(samp.get("recommended_fs_hz")),
+    )
+    tables = [tests, fits, resid, sampling]
+    if report.notes:
+        notes = Table(title="notes", title_justify="left", show_header=False)
+        notes.add_column("note", justify="left")
+        for note in report.notes:
+            notes.add_row(note)
+        tables.append(notes)
+    return tables
+
+
+def _passes(flags: list[bool]) -> str:
+    if not flags:
+        return "-"
+    return "[green]pass[/]" if all(flags) else "[red]fail[/]"

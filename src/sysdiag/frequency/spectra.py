@@ -1,0 +1,322 @@
+"""Averaged spectral matrices from data: Welch segments, whole-record periodograms (ETFE) and
+Blackman-Tukey lag-window estimates (spa); see :mod:`sysdiag.frequency.spectral` for the
+conventions and the estimates built on them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from sysdiag.data import IOData
+from sysdiag.errors import ConfigError, InputDataError
+from sysdiag.frequency.response import check_frequencies
+
+DETRENDS = ("constant", "linear", False, None)
+#: MATLAB ``tfestimate``-like default segment: 8 segments with 50 % overlap, ``N / 4.5``.
+DEFAULT_SEGMENTS_FACTOR = 4.5
+MIN_NPERSEG = 8
+#: MATLAB ``spa`` defaults: lag ``min(N / 10, 30)`` and 128 frequencies.
+SPA_MAX_LAG = 30
+SPA_LAG_FRACTION = 0.1
+SPA_N_FREQ = 128
+#: Samples per block of Welch segments transformed at once (bounds the memory).
+BLOCK_ELEMENTS = 1 << 22
+#: Relative tolerance on the sample times of several records.
+TS_REL_TOL = 1e-9
+
+
+@dataclass
+class SpectralMatrices:
+    """Averaged spectral matrices on a frequency grid (one-sided densities, 0 Hz excluded).
+
+    Attributes
+    ----------
+    freq_hz : ndarray, shape (n,)
+    suu : ndarray, shape (n, nu, nu)
+        ``E[U_a conj(U_b)]``.
+    syu : ndarray, shape (n, ny, nu)
+        ``E[Y_i conj(U_j)]``.
+    syy : ndarray, shape (n, ny, ny)
+        ``E[Y_a conj(Y_b)]``.
+    n_d : ndarray, shape (n,)
+        Effective number of independent averages at each frequency.
+    info : dict
+        How the spectra were formed.
+    """
+
+    freq_hz: np.ndarray
+    suu: np.ndarray
+    syu: np.ndarray
+    syy: np.ndarray
+    n_d: np.ndarray
+    info: dict
+
+
+def as_record_list(data: IOData | Sequence[IOData]) -> list[IOData]:
+    """One or several records as a list, checked for equal channels and sample time.
+
+    Raises
+    ------
+    InputDataError
+        No record, no input or output channel, different channel counts or sample times,
+        non-finite samples.
+    """
+    records = [data] if isinstance(data, IOData) else list(data)
+    if not records:
+        raise InputDataError("no data record given")
+    first = records[0]
+    nu, ny = first.u.shape[1], first.y.shape[1]
+    if nu == 0 or ny == 0:
+        raise InputDataError("a frequency response needs at least one input and one output")
+    for k, r in enumerate(records):
+        if r.u.shape[1] != nu or r.y.shape[1] != ny:
+            raise InputDataError(f"record {k} has other channels than record 0")
+        if not math.isclose(r.ts, first.ts, rel_tol=TS_REL_TOL):
+            raise InputDataError(f"record {k} has ts = {r.ts} s, record 0 has {first.ts} s")
+        if not (np.all(np.isfinite(r.u)) and np.all(np.isfinite(r.y))):
+            raise InputDataError(f"record {k} contains NaN or infinite samples")
+    return records
+
+
+def _detrend(x: np.ndarray, detrend, axis: int) -> np.ndarray:
+    if detrend not in DETRENDS:
+        raise ConfigError(f"unknown detrend {detrend!r}", hint="use 'constant', 'linear' or false")
+    if not detrend:
+        return x
+    from scipy import signal
+
+    return signal.detrend(x, axis=axis, type=detrend)
+
+
+def _window(window, nperseg: int) -> np.ndarray:
+    if isinstance(window, np.ndarray | list):
+        w = np.asarray(window, dtype=float)
+        if w.shape != (nperseg,):
+            raise ConfigError(f"window array has {w.size} samples, the segment {nperseg}")
+        return w
+    from scipy import signal
+
+    try:
+        return signal.get_window(window, nperseg)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"unknown window {window!r}: {exc}") from exc
+
+
+def _density_scale(freq_bins: int, nperseg: int, fs: float, w: np.ndarray) -> np.ndarray:
+    """One-sided density scaling of ``X conj(X)`` per rfft bin (as ``scipy.signal.welch``)."""
+    scale = np.full(freq_bins, 2.0 / (fs * np.sum(w**2)))
+    scale[0] /= 2.0
+    if nperseg % 2 == 0:
+        scale[-1] /= 2.0
+    return scale
+
+
+def welch_spectra(
+    data: IOData | Sequence[IOData],
+    window="hann",
+    nperseg: int | None = None,
+    noverlap: int | None = None,
+    detrend="constant",
+) -> SpectralMatrices:
+    """Welch-averaged spectral matrices over the segments of one or several records.
+
+    Parameters
+    ----------
+    data : IOData or sequence of IOData
+        Records with the same channels and sample time.
+    window : str, tuple or ndarray, optional
+        ``scipy.signal.get_window`` specification or an array of ``nperseg`` samples.
+    nperseg : int, optional
+        Segment length; default ``floor(N / 4.5)`` of the shortest record (8 segments at 50 %
+        overlap).
+    noverlap : int, optional
+        Overlap in samples; default ``nperseg // 2``.
+    detrend : {"constant", "linear", False}, optional
+        Detrending of each segment.
+
+    Returns
+    -------
+    SpectralMatrices
+        Equal to ``scipy.signal.csd(..., scaling="density")`` for one record; ``info`` holds
+        ``window, nperseg, noverlap, n_segments, n_records, detrend, resolution_hz``.
+
+    Raises
+    ------
+    ConfigError
+        Segment longer than a record or too short, overlap not below the segment, bad window.
+    """
+    records = as_record_list(data)
+    n_min = min(r.n_samples for r in records)
+    fs = 1.0 / records[0].ts
+    nperseg = int(n_min // DEFAULT_SEGMENTS_FACTOR) if nperseg is None else int(nperseg)
+    if not MIN_NPERSEG <= nperseg <= n_min:
+        raise ConfigError(
+            f"nperseg = {nperseg} must be between {MIN_NPERSEG} and the record length {n_min}"
+        )
+    noverlap = nperseg // 2 if noverlap is None else int(noverlap)
+    if not 0 <= noverlap < nperseg:
+        raise ConfigError(f"noverlap = {noverlap} must be in [0, nperseg = {nperseg})")
+    step = nperseg - noverlap
+    w = _window(window, nperseg)
+    nu = records[0].u.shape[1]
+    sums, n_seg, n_eff = 0.0, 0, 0.0
+    for r in records:
+        s, k = _segment_sums(np.hstack([r.u, r.y]), w, step, detrend)
+        sums = sums + s
+        n_seg += k
+        n_eff += _welch_dof(w, step, k)
+    scale = _density_scale(nperseg // 2 + 1, nperseg, fs, w)[1:] / n_seg
+    s = sums * scale[:, None, None]
+    freq = np.fft.rfftfreq(nperseg, 1.0 / fs)[1:]
+    info = {
+        "window": window if isinstance(window, str | tuple) else "array",
+        "nperseg": nperseg,
+        "noverlap": noverlap,
+        "n_segments": n_seg,
+        "n_records": len(records),
+        "detrend": detrend or False,
+        "resolution_hz": fs / nperseg,
+    }
+    return SpectralMatrices(
+        freq, s[:, :nu, :nu], s[:, nu:, :nu], s[:, nu:, nu:], np.full(freq.shape, n_eff), info
+    )
+
+
+def _segment_sums(x: np.ndarray, w: np.ndarray, step: int, detrend) -> tuple[np.ndarray, int]:
+    """``sum_k X_k conj(X_k)^T`` over the windowed segments of one record (0 Hz dropped),
+    in blocks of about ``BLOCK_ELEMENTS`` samples, and the number of segments."""
+    nperseg = w.size
+    view = np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=0)[::step]
+    k_total = view.shape[0]
+    per_block = max(1, BLOCK_ELEMENTS // (nperseg * x.shape[1]))
+    sums = 0.0
+    for k0 in range(0, k_total, per_block):
+        seg = _detrend(view[k0 : k0 + per_block], detrend, axis=-1) * w
+        spec = np.fft.rfft(seg, axis=-1)[:, :, 1:]  # (K, channels, bins)
+        sums = sums + np.einsum("kaf,kbf->fab", spec, np.conj(spec))
+    return sums, k_total
+
+
+def _welch_dof(w: np.ndarray, step: int, k: int) -> float:
+    """Effective number of independent averages of ``k`` overlapping windowed segments."""
+    energy = np.sum(w**2)
+    total = 0.0
+    for lag in range(1, k):
+        shift = lag * step
+        if shift >= w.size:
+            break
+        rho = np.sum(w[shift:] * w[: w.size - shift]) / energy
+        total += (1.0 - lag / k) * rho**2
+    return k / (1.0 + 2.0 * total)
+
+
+def etfe_spectra(
+    data: IOData | Sequence[IOData], smoothing: int | None = None, detrend="constant"
+) -> SpectralMatrices:
+    """Periodogram spectral matrices of whole records, optionally Hann-smoothed in frequency.
+
+    Parameters
+    ----------
+    data : IOData or sequence of IOData
+        Records of equal length (averaged).
+    smoothing : int, optional
+        Width in frequency bins of the Hann smoothing window (``hann(width + 2)`` without its
+        zero end points, normalised); None or 1: no smoothing.
+    detrend : {"constant", "linear", False}, optional
+        Detrending of each record.
+
+    Returns
+    -------
+    SpectralMatrices
+        ``n_d`` per bin: records times ``1 / sum w_k^2`` of the (edge-renormalised) weights.
+    """
+    records = as_record_list(data)
+    n = records[0].n_samples
+    if any(r.n_samples != n for r in records):
+        raise InputDataError("ETFE averaging needs records of equal length")
+    if smoothing is not None and (int(smoothing) != smoothing or smoothing < 1):
+        raise ConfigError(f"smoothing must be a positive number of bins, got {smoothing}")
+    width = 1 if smoothing is None else int(smoothing)
+    nu = records[0].u.shape[1]
+    fs = 1.0 / records[0].ts
+    sums = None
+    for r in records:
+        x = _detrend(np.hstack([r.u, r.y]), detrend, axis=0)
+        spec = np.fft.rfft(x, axis=0)[1:]  # (bins, channels)
+        s = spec[:, :, None] * np.conj(spec[:, None, :])
+        sums = s if sums is None else sums + s
+    s = sums * (_density_scale(n // 2 + 1, n, fs, np.ones(n))[1:] / len(records))[:, None, None]
+    n_d = np.full(s.shape[0], float(len(records)))
+    if width > 1:
+        from scipy import signal
+
+        wts = signal.windows.hann(width + 2)[1:-1]
+        ones = np.ones(s.shape[0])
+        den = np.convolve(ones, wts, mode="same")
+        smooth = np.apply_along_axis(lambda v: np.convolve(v, wts, mode="same"), 0, s)
+        s = smooth / den[:, None, None]
+        n_d = n_d * den**2 / np.convolve(ones, wts**2, mode="same")
+    freq = np.fft.rfftfreq(n, 1.0 / fs)[1:]
+    info = {
+        "smoothing_bins": width,
+        "n_records": len(records),
+        "detrend": detrend or False,
+        "resolution_hz": fs / n,
+    }
+    return SpectralMatrices(freq, s[:, :nu, :nu], s[:, nu:, :nu], s[:, nu:, nu:], n_d, info)
+
+
+def spa_spectra(
+    data: IOData | Sequence[IOData], lag: int | None = None, freq_hz=None, detrend="constant"
+) -> SpectralMatrices:
+    """Blackman-Tukey spectral matrices with a Hann lag window (MATLAB ``spa``).
+
+    Parameters
+    ----------
+    data : IOData or sequence of IOData
+        Records (their spectra are averaged weighted by length).
+    lag : int, optional
+        Lag window size ``M``; default ``min(N / 10, 30)`` of the shortest record.
+    freq_hz : array_like, optional
+        Frequencies; default 128 points ``f_nyq (1..128) / 128``.
+    detrend : {"constant", "linear", False}, optional
+        Detrending of each record.
+
+    Returns
+    -------
+    SpectralMatrices
+        ``n_d = N / sum_tau W(tau)^2`` (Ljung's variance of the smoothed estimate).
+    """
+    records = as_record_list(data)
+    ts = records[0].ts
+    n_min = min(r.n_samples for r in records)
+    m = min(int(n_min * SPA_LAG_FRACTION), SPA_MAX_LAG) if lag is None else int(lag)
+    if not 1 <= m < n_min:
+        raise ConfigError(f"spa lag M = {m} must be in [1, {n_min}) (the record length)")
+    if freq_hz is None:
+        freq = 0.5 / ts * np.arange(1, SPA_N_FREQ + 1) / SPA_N_FREQ
+    else:
+        freq = check_frequencies(freq_hz, ts)
+    taus = np.arange(-m, m + 1)
+    lag_window = 0.5 * (1.0 + np.cos(np.pi * taus / m))
+    kernel = np.exp(-2j * np.pi * freq[:, None] * ts * taus[None, :]) * lag_window
+    nu = records[0].u.shape[1]
+    total, n_total = None, 0
+    for r in records:
+        x = _detrend(np.hstack([r.u, r.y]), detrend, axis=0)
+        n = x.shape[0]
+        nfft = 1 << int(math.ceil(math.log2(n + m + 1)))
+        xf = np.fft.rfft(x, nfft, axis=0)
+        corr = np.fft.irfft(xf[:, :, None] * np.conj(xf[:, None, :]), nfft, axis=0) / n
+        cov = corr[taus % nfft]  # R_ab(tau) = 1/N sum_t a(t + tau) b(t)
+        phi = np.einsum("ft,tab->fab", kernel, cov) * (2.0 * ts)
+        total = phi * n if total is None else total + phi * n
+        n_total += n
+    s = total / n_total
+    n_d = np.full(freq.shape, n_total / np.sum(lag_window**2))
+    info = {"lag": m, "n_records": len(records), "detrend": detrend or False}
+    return SpectralMatrices(freq, s[:, :nu, :nu], s[:, nu:, :nu], s[:, nu:, nu:], n_d, info)

@@ -1,0 +1,491 @@
+"""A model on data: free-run simulation, k-step-ahead prediction and prediction errors.
+
+Polynomial models (one block per output, see :mod:`sysdiag.model.types`) with ``G_j = B_j / (A F_j)
+q^-nk_j`` and ``H = C / (A D)``:
+
+* simulation: ``y_sim = sum_j G_j u_j``;
+* one-step predictor ``y_hat = (1 - D A / C) y + sum_j D B_j / (C F_j) q^-nk_j u_j``, i.e. the
+  errors ``e_1 = D / C (A y - sum_j B_j / F_j q^-nk_j u_j)``, computed by
+  :func:`sysdiag.identify.pem.predictor.errors`, the function the estimators minimise;
+* k-step predictor ``y_hat(t|t-k) = y(t) - Hbar_k(q) e_1(t)`` with ``Hbar_k = sum_{i<k} h_i
+  q^-i`` the first ``k`` impulse-response coefficients of ``H`` (the polynomial division
+  ``H = Hbar_k + q^-k R_k``): the errors of the k-step predictor are the one-step errors
+  filtered by the truncated noise model. ``k = 1`` is the one-step predictor; OE models
+  (``H = 1``) predict by simulation at every horizon.
+
+State-space models (innovations form ``x+ = A x + B u + K e``, ``y = C x + D u + e``) use the
+Kalman predictor ``x_hat+ = (A - K C) x_hat + (B - K D) u + K y``; its k-step form is the same
+filter of the one-step errors with ``h_0 = I``, ``h_i = C A^(i-1) K`` (the Kalman predictor
+iterated ``k - 1`` steps without measurement updates).
+
+Initial state (``initial_state``)
+---------------------------------
+``"zero"``
+    Filters from rest, with the estimators' conventions: a polynomial predictor starts at
+    ``n0 = na + nd`` (``t < n0`` needs outputs from before the record), and the equation-error
+    estimators (``arx``, ``iv``, ``rls`` structures) at ``max(na, nk_j + nb_j - 1)``, the
+    first row of their regression. The residuals of a fitted model on its estimation data are
+    then the estimator's own prediction errors, sample for sample. State space: ``x0 = 0``.
+``"estimate"``
+    The filters' free responses from an unknown initial state are fitted by least squares to
+    the errors (prediction) or to the measured output (simulation) over the first samples:
+    until the slowest free response has decayed by ``X0_DECAY``, at least ``X0_MIN_FACTOR``
+    samples per unknown, at most ``X0_WINDOW_MAX`` (the window of the subspace estimator, so
+    that a state-space model's residuals match its estimator's). Every sample is then usable.
+``"discard"``
+    Filters from rest and the transient dropped: ``discard_samples`` samples, or when that
+    is 0 the samples until the slowest free response has decayed by ``DISCARD_DECAY``.
+
+In every mode ``discard_samples`` (when positive) is also the least number of samples dropped.
+:func:`predict` and :func:`residuals` return full-length arrays with NaN at the samples they do
+not predict; :func:`simulate` returns the whole free run and :func:`evaluation_start` says
+from which sample a fit should be scored.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.signal import lfilter
+
+from sysdiag.data import IOData
+from sysdiag.errors import InputDataError
+from sysdiag.identify.pem.predictor import Orders, Polys, errors
+from sysdiag.model.types import Model, PolyBlock, StateSpaceBlock
+from sysdiag.plants.noise import simulate_discrete_ss
+
+INITIAL_STATES = ("estimate", "zero", "discard")
+#: Relative level to which the slowest free response decays inside the initial-state window.
+X0_DECAY = 1e-8
+#: Largest initial-state window in samples, and the least samples per unknown in it.
+X0_WINDOW_MAX = 10_000
+X0_MIN_FACTOR = 10
+#: Relative level of the free response below which ``"discard"`` considers the transient over.
+DISCARD_DECAY = 1e-3
+#: Relative singular-value cut-off of the initial-state least squares (redundant free responses).
+X0_RCOND = 1e-10
+#: Structures whose estimator starts its residuals at the first full regression row.
+EQUATION_ERROR_STRUCTURES = ("arx", "iv", "rls")
+
+
+# -- public API -----------------------------------------------------------------------------------
+
+
+def simulate(
+    model: Model,
+    u: np.ndarray | IOData,
+    y: np.ndarray | None = None,
+    initial_state: str = "zero",
+) -> np.ndarray:
+    """Free-run (noise-free) response of the model's deterministic part to an input.
+
+    Parameters
+    ----------
+    model : Model
+        Polynomial or state-space model.
+    u : ndarray, shape (N, nu), or IOData
+        Input; an IOData also supplies ``y``.
+    y : ndarray, shape (N, ny), optional
+        Measured output, needed by ``initial_state="estimate"``.
+    initial_state : {"zero", "estimate", "discard"}
+        ``"estimate"`` fits the initial state to ``y`` by least squares over the first
+        samples; ``"zero"`` and ``"discard"`` simulate from rest (see the module docstring).
+
+    Returns
+    -------
+    ndarray, shape (N, ny)
+        ``sum_j B_j / (A F_j) q^-nk_j u_j`` per output, or ``C x + D u`` of the state space.
+
+    Raises
+    ------
+    InputDataError
+        Input of the wrong shape, ``"estimate"`` without ``y``, unknown ``initial_state``.
+    """
+    if isinstance(u, IOData):
+        y = u.y if y is None else y
+        u = u.u
+    u = _check_input(model, u)
+    _check_mode(initial_state)
+    if initial_state == "estimate":
+        if y is None:
+            raise InputDataError("initial_state 'estimate' needs the measured output")
+        y = _check_output(model, y, u.shape[0])
+    if model.ss is not None:
+        ss = model.ss
+        y_sim = simulate_discrete_ss(ss.A, ss.B, ss.C, ss.D, u)[0]
+        if initial_state == "estimate":
+            y_sim += _ss_free_fit(ss.A, ss.C, y - y_sim)
+        return y_sim
+    out = np.empty((u.shape[0], model.n_outputs))
+    for i, block in enumerate(model.poly):
+        out[:, i] = _poly_simulate(block, u)
+        if initial_state == "estimate":
+            out[:, i] += _free_fit(_sim_terms(block), y[:, i] - out[:, i])
+    return out
+
+
+def residuals(
+    model: Model, data: IOData, initial_state: str = "zero", discard_samples: int = 0
+) -> np.ndarray:
+    """One-step-ahead prediction errors ``y - y_hat(t|t-1)``.
+
+    Parameters
+    ----------
+    model : Model
+        Polynomial or state-space model.
+    data : IOData
+        Record with the model's channels.
+    initial_state : {"zero", "estimate", "discard"}
+        See the module docstring; ``"zero"`` reproduces the estimators' own prediction errors.
+    discard_samples : int
+        Samples dropped at least from the start.
+
+    Returns
+    -------
+    ndarray, shape (N, ny)
+        The errors; NaN before :func:`prediction_start`.
+    """
+    u, y = _check_data(model, data)
+    _check_mode(initial_state)
+    if model.ss is not None:
+        e = _ss_errors(model.ss, u, y, initial_state == "estimate")
+    else:
+        estimate = initial_state == "estimate"
+        cols = [_poly_errors(b, u, y[:, i], estimate) for i, b in enumerate(model.poly)]
+        e = np.column_stack(cols)
+    e[: prediction_start(model, initial_state, discard_samples, u.shape[0])] = np.nan
+    return e
+
+
+def predict(
+    model: Model,
+    data: IOData,
+    horizon: int | None = 1,
+    initial_state: str = "zero",
+    discard_samples: int = 0,
+) -> np.ndarray:
+    """k-step-ahead prediction ``y_hat(t|t-k)`` from the outputs up to ``t - k`` and the inputs.
+
+    Parameters
+    ----------
+    model : Model
+        Polynomial or state-space model.
+    data : IOData
+        Record with the model's channels.
+    horizon : int or None
+        ``k >= 1``; None (or infinity) is the free-run simulation.
+    initial_state : {"zero", "estimate", "discard"}
+        See the module docstring.
+    discard_samples : int
+        Samples dropped at least from the start.
+
+    Returns
+    -------
+    ndarray, shape (N, ny)
+        Predicted output; NaN before :func:`prediction_start` (or :func:`evaluation_start` for
+        the simulation).
+    """
+    if horizon is None or (isinstance(horizon, float) and math.isinf(horizon)):
+        y_sim = simulate(model, data, initial_state=initial_state)
+        y_sim[: evaluation_start(model, initial_state, discard_samples, data.n_samples)] = np.nan
+        return y_sim
+    k = int(horizon)
+    if k < 1:
+        raise InputDataError(f"prediction horizon must be >= 1, got {horizon}")
+    e1 = residuals(model, data, initial_state, discard_samples)
+    start = prediction_start(model, initial_state, discard_samples, data.n_samples)
+    ek = _filter_errors(noise_impulse_response(model, k), np.nan_to_num(e1, nan=0.0))
+    y_hat = data.y - ek
+    y_hat[:start] = np.nan
+    return y_hat
+
+
+def noise_impulse_response(model: Model, length: int) -> np.ndarray:
+    """First ``length`` impulse-response coefficients of the noise model ``H``.
+
+    Returns
+    -------
+    ndarray, shape (length, ny, ny)
+        ``h_0 = I``; polynomial models are diagonal (``C / (A D)`` per output), state space
+        ``h_i = C A^(i-1) K`` (zero without ``K``).
+    """
+    ny = model.n_outputs
+    h = np.zeros((length, ny, ny))
+    if model.ss is not None:
+        h[0] = np.eye(ny)
+        ss = model.ss
+        if ss.K is not None:
+            ca = ss.C.copy()
+            for i in range(1, length):
+                h[i] = ca @ ss.K
+                ca = ca @ ss.A
+        return h
+    impulse = np.zeros(length)
+    impulse[0] = 1.0
+    for i, b in enumerate(model.poly):
+        h[:, i, i] = lfilter(b.C, np.convolve(b.A, b.D), impulse)
+    return h
+
+
+def prediction_start(model: Model, initial_state: str, discard_samples: int, n: int) -> int:
+    """First sample of :func:`residuals` and :func:`predict` (see the module docstring)."""
+    _check_mode(initial_state)
+    if initial_state == "estimate" or model.ss is not None:
+        start = 0
+    else:
+        start = max(_zero_start(b, model.structure) for b in model.poly)
+    if initial_state == "discard" and discard_samples == 0:
+        start = max(start, transient_length(model, n, predictor=True))
+    return int(min(max(start, discard_samples), n))
+
+
+def evaluation_start(model: Model, initial_state: str, discard_samples: int, n: int) -> int:
+    """First sample from which a free run (:func:`simulate`) should be scored."""
+    _check_mode(initial_state)
+    start = discard_samples
+    if initial_state == "discard" and discard_samples == 0:
+        start = transient_length(model, n, predictor=False)
+    return int(min(start, n))
+
+
+def transient_length(model: Model, n: int, predictor: bool, decay: float = DISCARD_DECAY) -> int:
+    """Samples until the slowest free response of the simulation or predictor filters has
+    decayed by ``decay`` (the whole record when a filter is not strictly stable)."""
+    if model.ss is not None:
+        a = model.ss.A
+        if predictor and model.ss.K is not None:
+            a = a - model.ss.K @ model.ss.C
+        rho = _spectral_radius(a)
+        dim = a.shape[0]
+    else:
+        dens = []
+        for b in model.poly:
+            dens += _predictor_dens(b) if predictor else [np.convolve(b.A, f) for f in b.F]
+        rho = max((_root_radius(d) for d in dens), default=0.0)
+        dim = max(len(d) - 1 for d in dens) if dens else 0
+    return min(n, _decay_length(rho, dim, decay, minimum=dim))
+
+
+# -- polynomial models ----------------------------------------------------------------------------
+
+
+def _orders(block: PolyBlock) -> Orders:
+    o = block.orders
+    return Orders(o["na"], tuple(o["nb"]), o["nc"], o["nd"], tuple(o["nf"]), tuple(o["nk"]))
+
+
+def _zero_start(block: PolyBlock, structure: str) -> int:
+    o = block.orders
+    if structure in EQUATION_ERROR_STRUCTURES:
+        lags = [k + b - 1 for b, k in zip(o["nb"], o["nk"], strict=True) if b > 0]
+        return max([o["na"] + o["nd"], *lags])
+    return o["na"] + o["nd"]
+
+
+def _delayed(b: np.ndarray, nk: int) -> np.ndarray:
+    return np.concatenate([np.zeros(nk), b]) if b.size else np.zeros(1)
+
+
+def _poly_simulate(block: PolyBlock, u: np.ndarray) -> np.ndarray:
+    out = np.zeros(u.shape[0])
+    with np.errstate(all="ignore"):
+        for j in range(len(block.B)):
+            if block.B[j].size:
+                num = _delayed(block.B[j], block.nk[j])
+                out += lfilter(num, np.convolve(block.A, block.F[j]), u[:, j])
+    return out
+
+
+def _sim_terms(block: PolyBlock) -> list[tuple[int, np.ndarray]]:
+    """``(len(num), den)`` of every input's ``B_j q^-nk_j / (A F_j)``."""
+    return [
+        (len(_delayed(block.B[j], block.nk[j])), np.convolve(block.A, block.F[j]))
+        for j in range(len(block.B))
+        if block.B[j].size
+    ]
+
+
+def _predictor_terms(block: PolyBlock) -> list[tuple[np.ndarray, np.ndarray, int]]:
+    """``e = sum num/den x``: ``(num, den, channel)``, channel -1 for the output."""
+    terms = [(np.convolve(block.D, block.A), block.C, -1)]
+    for j in range(len(block.B)):
+        if block.B[j].size:
+            num = -np.convolve(block.D, _delayed(block.B[j], block.nk[j]))
+            terms.append((num, np.convolve(block.C, block.F[j]), j))
+    return terms
+
+
+def _predictor_dens(block: PolyBlock) -> list[np.ndarray]:
+    return [den for _, den, _ in _predictor_terms(block)]
+
+
+def _poly_errors(block: PolyBlock, u: np.ndarray, y: np.ndarray, estimate: bool) -> np.ndarray:
+    with np.errstate(all="ignore"):
+        if not estimate:
+            p = Polys(block.A, block.B, block.C, block.D, block.F)
+            return errors(p, _orders(block), np.ascontiguousarray(u.T), y)[0]
+        terms = _predictor_terms(block)
+        e = np.zeros(y.size)
+        for num, den, ch in terms:
+            e += lfilter(num, den, y if ch < 0 else u[:, ch])
+    return e - _free_fit([(len(num), den) for num, den, _ in terms], e)
+
+
+def _groups(terms: list[tuple[int, np.ndarray]]) -> list[tuple[np.ndarray, int]]:
+    """The free responses of a sum of filters ``num_k / den_k`` from unknown initial states.
+
+    A filter leaving an initial state responds as ``1/den`` to a sequence on its first
+    ``max(len(num), len(den)) - 1`` samples, so ``(den, dim)`` pairs describe every transient;
+    terms with the same denominator share one pair.
+    """
+    groups: list[tuple[np.ndarray, int]] = []
+    for n_num, den in terms:
+        dim = max(n_num, len(den)) - 1
+        for g, (d, m) in enumerate(groups):
+            if len(d) == len(den) and np.array_equal(d, den):
+                groups[g] = (d, max(m, dim))
+                break
+        else:
+            groups.append((np.asarray(den, dtype=float), dim))
+    return [(d, m) for d, m in groups if m > 0]
+
+
+def _free_fit(terms: list[tuple[int, np.ndarray]], target: np.ndarray) -> np.ndarray:
+    """The free response of the filters that best fits ``target`` over the first samples.
+
+    The unknowns are fitted on the window of the module docstring; the fitted transient is
+    then rebuilt over the whole record by one filter pass per denominator.
+    """
+    groups = _groups(terms)
+    n = target.size
+    dim = sum(m for _, m in groups)
+    if dim == 0 or n == 0:
+        return np.zeros(n)
+    rho = max(_root_radius(d) for d, _ in groups)
+    nw = min(n, _decay_length(rho, dim, X0_DECAY, minimum=X0_MIN_FACTOR * dim), X0_WINDOW_MAX)
+    cols = []
+    with np.errstate(all="ignore"):
+        for den, m in groups:
+            for i in range(min(m, nw)):
+                impulse = np.zeros(nw)
+                impulse[i] = 1.0
+                cols.append(lfilter([1.0], den, impulse))
+    basis = np.column_stack(cols)
+    if not (np.all(np.isfinite(target[:nw])) and np.all(np.isfinite(basis))):
+        return np.zeros(n)
+    x0 = np.linalg.lstsq(basis, target[:nw], rcond=X0_RCOND)[0]
+    out, pos = np.zeros(n), 0
+    with np.errstate(all="ignore"):
+        for den, m in groups:
+            k = min(m, nw)
+            seq = np.zeros(n)
+            seq[:k] = x0[pos : pos + k]
+            out += lfilter([1.0], den, seq)
+            pos += k
+    return out
+
+
+# -- state-space models ---------------------------------------------------------------------------
+
+
+def _ss_errors(ss: StateSpaceBlock, u: np.ndarray, y: np.ndarray, estimate: bool) -> np.ndarray:
+    ny = ss.C.shape[0]
+    k = np.zeros((ss.A.shape[0], ny)) if ss.K is None else ss.K
+    a = ss.A - k @ ss.C
+    b = np.hstack([ss.B - k @ ss.D, k])
+    d = np.hstack([ss.D, np.zeros((ny, ny))])
+    with np.errstate(all="ignore"):
+        e = y - simulate_discrete_ss(a, b, ss.C, d, np.hstack([u, y]))[0]
+    if estimate:
+        e -= _ss_free_fit(a, ss.C, e)
+    return e
+
+
+def _ss_free_fit(a: np.ndarray, c: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``C a^t x0`` with ``x0`` fitted by least squares to ``target`` over the first samples."""
+    n, ny = a.shape[0], c.shape[0]
+    n_samp = target.shape[0]
+    if n == 0 or n_samp == 0:
+        return np.zeros_like(target)
+    nw = min(n_samp, X0_WINDOW_MAX)
+    rho = _spectral_radius(a)
+    if 0 < rho < 1:
+        nw = min(nw, max(X0_MIN_FACTOR * n, math.ceil(math.log(X0_DECAY) / math.log(rho))))
+    if not np.all(np.isfinite(target[:nw])):
+        return np.zeros_like(target)
+    phi = np.empty((nw, ny, n))
+    ca = c.copy()
+    for t in range(nw):
+        phi[t] = ca
+        ca = ca @ a
+    x0 = np.linalg.lstsq(phi.reshape(nw * ny, n), target[:nw].ravel(), rcond=None)[0]
+    zeros_in = np.zeros((n_samp, 1))
+    with np.errstate(all="ignore"):
+        return simulate_discrete_ss(a, np.zeros((n, 1)), c, np.zeros((ny, 1)), zeros_in, x0=x0)[0]
+
+
+# -- helpers --------------------------------------------------------------------------------------
+
+
+def _filter_errors(h: np.ndarray, e1: np.ndarray) -> np.ndarray:
+    """``sum_i h_i e1(t - i)`` (matrix taps ``h``, shape (k, ny, ny))."""
+    out = np.zeros_like(e1)
+    for i in range(h.shape[0]):
+        if not np.any(h[i]):
+            continue
+        out[i:] += e1[: e1.shape[0] - i] @ h[i].T
+    return out
+
+
+def _decay_length(rho: float, dim: int, decay: float, minimum: int) -> int:
+    if dim == 0:
+        return 0
+    if not (0.0 <= rho < 1.0) or not math.isfinite(rho):
+        return np.iinfo(np.int64).max
+    if rho == 0.0:
+        return max(minimum, dim)
+    return max(minimum, dim, math.ceil(math.log(decay) / math.log(rho)) + dim)
+
+
+def _root_radius(poly: np.ndarray) -> float:
+    poly = np.trim_zeros(np.asarray(poly, dtype=float), "b")
+    if poly.size <= 1:
+        return 0.0
+    return float(np.max(np.abs(np.roots(poly))))
+
+
+def _spectral_radius(a: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(a)))) if a.size else 0.0
+
+
+def _check_mode(initial_state: str) -> None:
+    if initial_state not in INITIAL_STATES:
+        raise InputDataError(
+            f"initial_state must be one of {', '.join(INITIAL_STATES)}, got {initial_state!r}"
+        )
+
+
+def _check_input(model: Model, u) -> np.ndarray:
+    u = np.asarray(u, dtype=float)
+    if u.ndim == 1:
+        u = u[:, None]
+    if u.ndim != 2 or u.shape[1] != model.n_inputs:
+        raise InputDataError(f"input has shape {u.shape}; the model has {model.n_inputs} input(s)")
+    return u
+
+
+def _check_output(model: Model, y, n: int) -> np.ndarray:
+    y = np.asarray(y, dtype=float)
+    if y.ndim == 1:
+        y = y[:, None]
+    if y.shape != (n, model.n_outputs):
+        raise InputDataError(
+            f"output has shape {y.shape}; expected ({n}, {model.n_outputs}) for this model"
+        )
+    return y
+
+
+def _check_data(model: Model, data: IOData) -> tuple[np.ndarray, np.ndarray]:
+    u = _check_input(model, data.u)
+    return u, _check_output(model, data.y, u.shape[0])

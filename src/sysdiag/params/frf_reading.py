@@ -1,0 +1,164 @@
+"""The graphical FRF-reading procedure of the nozzle paper, on a model's frequency response.
+
+See :func:`sysdiag.params.sdof.sdof_from_model` (``method="frf-reading"``) for the procedure; the
+readings are exact evaluations of the model's FRF on a dense log-spaced grid, refined by
+bounded minimisation (peak) and root finding (phase crossing, half-power points).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import brentq, minimize_scalar
+
+#: Points of the log-spaced FRF grid, and its lowest frequency relative to the Nyquist
+#: frequency.
+FRF_GRID_POINTS = 20000
+FRF_GRID_LOW = 1e-5
+#: Relative x-tolerance of the refined readings (peak, phase crossing, half power).
+READ_XTOL = 1e-12
+
+
+def stiffness_from_static_db(g0_db: float) -> float:
+    """``k = 1 / 10^(G0_dB / 20)`` from the static compliance in dB (e.g. -75.4481 -> 5921)."""
+    return float(10.0 ** (-g0_db / 20.0))
+
+
+def damping_from_peak_ratio(q: float, relation: str = "exact") -> float:
+    """Damping ratio from the peak-to-static ratio ``Q`` of a second-order resonance.
+
+    Parameters
+    ----------
+    q : float
+        ``|G_peak| / |G(0)|``.
+    relation : {"exact", "approximate"}
+        ``Q = 1 / (2 zeta sqrt(1 - zeta^2))`` (the smaller root), or ``zeta = 1 / (2 Q)``.
+
+    Returns
+    -------
+    float
+        ``nan`` when ``Q <= 1`` (no resonance peak: ``zeta >= 1 / sqrt(2)``) with the exact
+        relation.
+    """
+    if relation == "approximate":
+        return 0.5 / q
+    if q <= 1.0:
+        return math.nan
+    return math.sqrt((1.0 - math.sqrt(1.0 - 1.0 / q**2)) / 2.0)
+
+
+def _frf(num: np.ndarray, den: np.ndarray, f_hz, ts: float) -> np.ndarray:
+    z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) * ts)
+    return np.polyval(num, z) / np.polyval(den, z)
+
+
+_CROSSING_DEG = {"displacement": -90.0, "velocity": 0.0, "acceleration": 90.0}
+
+
+def _refine_peak(num, den, ts: float, grid: np.ndarray) -> tuple[float, float]:
+    mag = np.abs(_frf(num, den, grid, ts))
+    k = int(np.argmax(mag))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    res = minimize_scalar(
+        lambda f: -abs(_frf(num, den, f, ts)),
+        bounds=(lo, hi),
+        method="bounded",
+        options={"xatol": READ_XTOL * hi},
+    )
+    return float(res.x), float(-res.fun)
+
+
+def _phase_crossing(num, den, ts: float, grid: np.ndarray, target_deg: float, f_peak: float):
+    rot = np.exp(-1j * np.deg2rad(target_deg))
+
+    def phi(f):
+        return float(np.angle(_frf(num, den, f, ts) * rot))
+
+    ph = np.angle(_frf(num, den, grid, ts) * rot)
+    idx = np.flatnonzero((ph[:-1] > 0) & (ph[1:] <= 0) & (ph[:-1] - ph[1:] < np.pi))
+    if idx.size == 0:
+        return math.nan
+    k = idx[np.argmin(np.abs(grid[idx] - f_peak))]
+    return float(brentq(phi, grid[k], grid[k + 1], xtol=READ_XTOL * grid[k + 1]))
+
+
+def _half_power(num, den, ts: float, grid: np.ndarray, f_peak: float, g_peak: float):
+    level = g_peak / math.sqrt(2.0)
+
+    def g(f):
+        return float(abs(_frf(num, den, f, ts)) - level)
+
+    mag = np.abs(_frf(num, den, grid, ts)) - level
+    kp = int(np.argmin(np.abs(grid - f_peak)))
+    below = np.flatnonzero(mag[:kp] < 0)
+    above = np.flatnonzero(mag[kp:] < 0)
+    if below.size == 0 or above.size == 0:
+        return math.nan, math.nan
+    k1, k2 = below[-1], kp + above[0]
+    f1 = brentq(g, grid[k1], grid[k1 + 1], xtol=READ_XTOL * grid[k1 + 1])
+    f2 = brentq(g, grid[k2 - 1], grid[k2], xtol=READ_XTOL * grid[k2])
+    return float(f1), float(f2)
+
+
+def frf_reading(num, den, ts: float, quantity: str, relation: str) -> tuple[np.ndarray, dict]:
+    """The frf-reading procedure on ``G(z) = num / den``.
+
+    Parameters
+    ----------
+    num, den : ndarray
+        Transfer function in descending powers of ``z``.
+    ts : float
+        Sample time in seconds.
+    quantity : {"displacement", "velocity", "acceleration"}
+        Measured quantity (selects the readings, see :mod:`sysdiag.params.sdof`).
+    relation : {"exact", "approximate"}
+        Peak-ratio to damping-ratio relation.
+
+    Returns
+    -------
+    values : ndarray
+        ``m, k, c, fn_hz, zeta, wn_rad_s, compliance`` (``nan`` where a reading is missing).
+    readings : dict
+        ``peak_hz``, ``peak_dB``, ``phase_crossing_deg``, ``f_phase_crossing_hz`` and
+        ``G0_dB`` + ``peak_ratio`` (displacement), ``Ginf_dB`` + ``peak_ratio``
+        (acceleration) or ``f_half_power_hz`` (velocity).
+    """
+    f_nyq = 0.5 / ts
+    grid = np.geomspace(FRF_GRID_LOW * f_nyq, f_nyq * (1 - 1e-9), FRF_GRID_POINTS)
+    f_pk, g_pk = _refine_peak(num, den, ts, grid)
+    target = _CROSSING_DEG[quantity]
+    fn = _phase_crossing(num, den, ts, grid, target, f_pk)
+    wn = 2 * np.pi * fn
+    db = 20.0 * math.log10(g_pk) if g_pk > 0 else -math.inf
+    read = {
+        "peak_hz": f_pk,
+        "peak_dB": db,
+        "phase_crossing_deg": target,
+        "f_phase_crossing_hz": fn,
+    }
+    if quantity == "displacement":
+        g0 = float(abs(np.polyval(num, 1.0) / np.polyval(den, 1.0)))
+        read["G0_dB"] = 20.0 * math.log10(g0)
+        k = stiffness_from_static_db(read["G0_dB"])
+        m = k / wn**2
+        read["peak_ratio"] = g_pk / g0
+        zeta = damping_from_peak_ratio(read["peak_ratio"], relation)
+        c = 2.0 * zeta * math.sqrt(k * m)
+    elif quantity == "acceleration":
+        ginf = float(abs(np.polyval(num, -1.0) / np.polyval(den, -1.0)))  # at Nyquist
+        read["Ginf_dB"] = 20.0 * math.log10(ginf)
+        m = 10.0 ** (-read["Ginf_dB"] / 20.0)
+        k = m * wn**2
+        read["peak_ratio"] = g_pk / ginf
+        zeta = damping_from_peak_ratio(read["peak_ratio"], relation)
+        c = 2.0 * zeta * math.sqrt(k * m)
+    else:
+        c = 1.0 / g_pk
+        f1, f2 = _half_power(num, den, ts, grid, f_pk, g_pk)
+        read["f_half_power_hz"] = [f1, f2]
+        m = c / (2 * np.pi * (f2 - f1))
+        k = m * wn**2
+        zeta = c / (2.0 * math.sqrt(k * m))
+    vals = np.array([m, k, c, fn, zeta, wn, 1.0 / k])
+    return vals, read

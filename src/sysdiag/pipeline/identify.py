@@ -1,0 +1,121 @@
+"""``identify`` as a pure function of files and config: read datasets, fit, write the model."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from sysdiag.artifacts.atomic import check_output_path
+from sysdiag.artifacts.dataset import read_dataset
+from sysdiag.artifacts.envelope import make_envelope
+from sysdiag.artifacts.model_io import export_mat, write_model
+from sysdiag.config.schema import SysdiagConfig, dump_section
+from sysdiag.errors import OutputPathError
+from sysdiag.identify.config import GridConfig
+from sysdiag.identify.registry import fit
+
+DEFAULT_GRID = {"na": (1, 6), "nb": (1, 6), "nk": (1, 3)}
+
+
+def run_identify(
+    cfg: SysdiagConfig,
+    data_paths: list[str | os.PathLike],
+    out_path: str | os.PathLike,
+    config_path: str | os.PathLike | None = None,
+    export_path: str | os.PathLike | None = None,
+    trajectory_path: str | os.PathLike | None = None,
+    threads: int = 1,
+    grid: bool = False,
+    estimate_delays: bool = False,
+    progress: Callable | None = None,
+) -> dict:
+    """Identify the configured model from the datasets and write the model artifact.
+
+    Parameters
+    ----------
+    cfg : SysdiagConfig
+        Validated config; its ``identify`` section is used.
+    data_paths : list of path-like
+        Dataset artifacts (several = multi-experiment).
+    out_path : path-like
+        Model artifact (.json).
+    config_path : path-like, optional
+        Recorded in the envelope.
+    export_path : path-like, optional
+        Also write a MATLAB .mat export.
+    trajectory_path : path-like, optional
+        Recursive estimation: write the parameter trajectory as a dataset.
+    threads : int
+        BLAS threads used during estimation.
+    grid : bool
+        Search orders (``identify.grid``, defaulting to ``DEFAULT_GRID``).
+    estimate_delays : bool
+        Estimate each input's delay from the impulse response first and use it as ``nk``.
+    progress : callable, optional
+        ``progress(done, total)``.
+
+    Returns
+    -------
+    dict
+        ``model``, ``summary`` (JSON-ready), ``grid`` rows, ``warnings``.
+    """
+    check_output_path(out_path)
+    for extra in (export_path, trajectory_path):
+        if extra is not None:
+            check_output_path(extra)
+    if export_path is not None and Path(export_path).suffix.lower() != ".mat":
+        raise OutputPathError(f"{export_path}: the MATLAB export is written as .mat")
+    icfg = cfg.identify
+    if grid and icfg.grid is None:
+        icfg = icfg.model_copy(update={"grid": GridConfig(**DEFAULT_GRID)})
+    datas = [read_dataset(p) for p in data_paths]
+    delays = None
+    if estimate_delays:
+        from sysdiag.identify.order import estimate_delay
+
+        delays = [estimate_delay(datas, input=j) for j in range(datas[0].u.shape[1])]
+        icfg = icfg.model_copy(update={"nk": delays[0] if len(delays) == 1 else delays})
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=max(1, int(threads)), user_api="blas"):
+        model, extras = fit(datas, icfg, progress=progress)
+    model.info["blas_threads"] = int(threads)
+    if delays is not None:
+        model.info["estimated_delays"] = delays
+    section = {"system": dump_section(cfg.system), "identify": dump_section(icfg)}
+    inputs = [*([config_path] if config_path else []), *data_paths]
+    envelope = make_envelope("model", inputs, section)
+    write_model(out_path, model, envelope)
+    if export_path is not None:
+        export_mat(export_path, model)
+    if trajectory_path is not None and "trajectory" in extras:
+        _write_trajectory(trajectory_path, extras["trajectory"], model, inputs, section)
+    warnings = list(model.info.get("warnings", []))
+    summary = {"path": Path(out_path).as_posix(), **model.to_dict()}
+    if "grid" in extras:
+        summary["grid"] = extras["grid"]
+    return {"model": model, "summary": summary, "grid": extras.get("grid"), "warnings": warnings}
+
+
+def _write_trajectory(path, trajectory, model, inputs, section) -> None:
+    import numpy as np
+
+    from sysdiag.artifacts.dataset import write_dataset
+    from sysdiag.data import Channel, IOData
+
+    t, columns = trajectory.to_arrays()
+    names = list(columns)
+    values = np.column_stack([columns[n] for n in names]) if names else np.zeros((len(t), 0))
+    outputs = [Channel(n, "", "other", "output") for n in names]
+    ts = float(t[1] - t[0]) if len(t) > 1 else model.ts
+    data = IOData(
+        np.zeros((len(t), 0)),
+        values,
+        ts,
+        [],
+        outputs,
+        float(t[0]) if len(t) else 0.0,
+        {"trajectory_of": model.structure},
+    )
+    write_dataset(path, data, make_envelope("dataset", inputs, section))

@@ -1,0 +1,172 @@
+"""``validate`` as a pure function of files and config: a model and datasets in, the validation
+artifact (and plots) out.
+
+* The estimation data: ``estimation_path`` when given; otherwise a DATA file whose samples are
+  those the model was estimated from (the model records the sha256 of every estimation
+  record's arrays, ``info.data_sha256``) is recognised as such and used in that role (its
+  residuals for the residual tests, its fit reported but not counted as cross-validation).
+  At least one dataset must remain for validation.
+* The preprocessing the model records in its envelope (``identify.preprocess``: mean or trend
+  removal, prefilter, decimation) is applied to every dataset, each with its own statistics, as
+  MATLAB users do with ``detrend`` before ``compare`` and ``resid``; the artifact lists it.
+* The artifact: the envelope (kind ``validation``, the config, model and data files with their
+  sha256, the resolved ``validate`` section) and :meth:`ValidationReport.to_dict`, as
+  deterministic JSON written atomically. Plots (PNG) go to ``plot_dir``, written atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+
+from sysdiag.artifacts.atomic import check_output_path, check_plot_folder, write_text_atomic
+from sysdiag.artifacts.dataset import read_dataset
+from sysdiag.artifacts.envelope import make_envelope
+from sysdiag.artifacts.jsonio import dumps
+from sysdiag.artifacts.model_io import read_model
+from sysdiag.config.schema import SysdiagConfig, dump_section
+from sysdiag.data import IOData
+from sysdiag.errors import InputDataError, OutputPathError
+from sysdiag.validation.validate import ValidationReport, validate
+
+#: BLAS threads while validating: the linear algebra is on matrices of a few dozen rows, where
+#: threads cost more than they give.
+BLAS_THREADS = 1
+
+
+def run_validate(
+    cfg: SysdiagConfig,
+    model_path: str | os.PathLike,
+    data_paths: list[str | os.PathLike],
+    out_path: str | os.PathLike,
+    config_path: str | os.PathLike | None = None,
+    estimation_path: str | os.PathLike | None = None,
+    plot_dir: str | os.PathLike | None = None,
+) -> dict:
+    """Validate the model on the datasets and write the validation artifact.
+
+    Parameters
+    ----------
+    cfg : SysdiagConfig
+        Validated config; its ``validate`` section is used.
+    model_path : path-like
+        Model artifact.
+    data_paths : list of path-like
+        Dataset artifacts (validation records; the estimation record is recognised).
+    out_path : path-like
+        Validation artifact (.json).
+    config_path : path-like, optional
+        Recorded in the envelope.
+    estimation_path : path-like, optional
+        The estimation dataset.
+    plot_dir : path-like, optional
+        Folder for the PNG plots (created when its parent exists).
+
+    Returns
+    -------
+    dict
+        ``report`` (:class:`ValidationReport`), ``payload`` (the artifact's content), ``path``,
+        ``plots`` (written files), ``names`` of the validation datasets.
+    """
+    out = check_output_path(out_path)
+    if out.suffix.lower() != ".json":
+        raise OutputPathError(f"{out}: a validation artifact is written as .json")
+    plot_folder = _plot_folder(plot_dir) if plot_dir is not None else None
+    model, model_envelope = read_model(model_path)
+    datas = [read_dataset(p) for p in data_paths]
+    names = [Path(p).stem for p in data_paths]
+    est, est_name, datas, names = _split_estimation(model, datas, names, estimation_path)
+    steps = _preprocess_config(model_envelope)
+    if steps is not None:
+        datas = [_preprocess(d, steps) for d in datas]
+        est = _preprocess(est, steps) if est is not None else None
+    vcfg = cfg.validate_
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):  # small matrices only
+        report = validate(model, datas, vcfg, est, names, est_name or "estimation")
+    section = {"validate": dump_section(vcfg)}
+    inputs = [
+        *([config_path] if config_path else []),
+        model_path,
+        *data_paths,
+        *([estimation_path] if estimation_path else []),
+    ]
+    payload = {
+        "envelope": make_envelope("validation", inputs, section),
+        "model_path": Path(model_path).as_posix(),
+        "preprocessing": dump_section(steps) if steps is not None else None,
+        **report.to_dict(),
+    }
+    write_text_atomic(out, dumps(payload))
+    plots = []
+    if plot_folder is not None:
+        from sysdiag.plotting.validation import write_validation_plots
+
+        plots = write_validation_plots(report, plot_folder)
+    return {
+        "report": report,
+        "payload": payload,
+        "path": out.as_posix(),
+        "plots": [p.as_posix() for p in plots],
+        "names": names,
+    }
+
+
+def _plot_folder(plot_dir) -> Path:
+    p = check_plot_folder(plot_dir)
+    p.mkdir(exist_ok=True)
+    return p
+
+
+def array_digest(data: IOData) -> str:
+    """sha256 of a record's input and output arrays, as the estimators record it."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(data.u).tobytes())
+    h.update(np.ascontiguousarray(data.y).tobytes())
+    return h.hexdigest()
+
+
+def _split_estimation(model, datas, names, estimation_path):
+    if estimation_path is not None:
+        return read_dataset(estimation_path), Path(estimation_path).stem, datas, names
+    known = set(model.info.get("data_sha256") or [])
+    est, est_name, keep, keep_names = None, None, [], []
+    for d, n in zip(datas, names, strict=True):
+        if est is None and known and array_digest(d) in known:
+            est, est_name = d, n
+        else:
+            keep.append(d)
+            keep_names.append(n)
+    if not keep:
+        if est is None:  # pragma: no cover - click requires DATA
+            raise InputDataError("validate: no dataset given")
+        raise InputDataError(
+            f"validate: {est_name} is the model's estimation data and no other dataset is given",
+            hint="add a validation dataset, or pass the estimation data with --estimation",
+        )
+    return est, est_name, keep, keep_names
+
+
+def _preprocess_config(envelope: dict):
+    from sysdiag.identify.config import PreprocessConfig
+
+    raw = ((envelope.get("config") or {}).get("identify") or {}).get("preprocess")
+    if not raw:
+        return None
+    steps = PreprocessConfig.model_validate(raw)
+    if steps == PreprocessConfig():
+        return None
+    return steps
+
+
+def _preprocess(data: IOData, steps) -> IOData:
+    from sysdiag.identify.preprocess import preprocess
+
+    return preprocess(data, steps)[0]
+
+
+__all__ = ["ValidationReport", "array_digest", "run_validate"]

@@ -1,0 +1,340 @@
+"""Model validation: residual tests, cross-validation fit, PSD and coherence, model checks.
+
+``validate(model, datas, cfg, estimation_data=None)`` runs every test on every dataset and
+returns a :class:`ValidationReport` (``to_dict()``: ``verdict``, ``tests: {name: {statistic,
+threshold, passed, required, ...}}``, ``datasets`` with the per-record results, ``notes``).
+
+Which data each test uses
+-------------------------
+* ``whiteness``, ``independence``, ``feedback`` -- the one-step prediction errors of the
+  records chosen by ``cfg.residual_data``. By default (``"estimation"``) those of the
+  estimation data when given, as the paper does (its section 5.3, step 6), else those of the
+  validation data. The choice matters: on fresh data the residuals also carry the model's
+  estimation error, ``(A/C)(G0 - G) u``, and a low-frequency validation input (a 3211, a
+  doublet) shows it. On the twin rotor of configs/trms.yaml (300 PRBS samples for
+  estimation) the true-order ARMAX(4,4,1,1) model fails whiteness or independence on 2 of 90
+  noise seeds with the estimation record (about the tests' false-alarm rate), 4 of 90 with all
+  records pooled (``"all"``) and 17 of 90 on the two validation records alone
+  (``"validation"``), while ARX(2,2,1) fails whiteness on all 90 whichever records are used.
+  Several records are pooled into one test (see :mod:`sysdiag.validation.residuals`), so more
+  records add power instead of multiplying the chances of a false alarm; every record's own
+  result is reported under ``datasets`` whichever records the test uses. A MIMO model passes
+  when every output (pair) passes; the test's statistic is that of the worst one.
+* ``fit``, ``psd`` -- the validation datasets (cross-validation, the paper's sections 5.4
+  and 5.5); the estimation data, when given, are scored too but only reported. ``fit``'s
+  statistic is the smallest free-run simulation fit over the validation datasets and outputs.
+* ``coherence`` -- the records of the residual tests: a check of the experiment (linearity,
+  SNR), which the paper makes on its broadband PRBS record; a Welch coherence of a transient
+  input (a 3211 that is over after a third of the record) says little. Every record's
+  coherence is reported under ``datasets``.
+* ``sampling``, ``stability``, ``minimum_phase``, ``parameter_significance`` -- the model.
+
+The verdict is ``"pass"`` unless a required test fails: ``cfg.require`` (whiteness and
+independence by default), plus ``fit`` when ``cfg.min_fit_percent`` is set. The other tests
+inform: a non-minimum-phase model, suspected feedback or a poor sampling rate give notes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sysdiag.data import IOData
+from sysdiag.errors import InputDataError
+from sysdiag.model.simulate import prediction_start, residuals
+from sysdiag.model.types import Model
+from sysdiag.validation.config import TEST_NAMES, ValidateConfig
+from sysdiag.validation.model_checks import criteria, pair_weights, sampling_diagnosis
+from sysdiag.validation.residuals import (
+    MIN_SAMPLES,
+    Segment,
+    independence,
+    noise_parameter_count,
+    whiteness,
+)
+from sysdiag.validation.signals import coherence_check, fit_metrics, psd_comparison
+from sysdiag.validation.verdict import TestResult, build_notes, build_tests
+
+__all__ = ["DatasetResult", "TestResult", "ValidationReport", "validate"]
+
+#: Relative tolerance on a dataset's sample time against the model's.
+TS_REL_TOL = 1e-6
+
+
+@dataclass
+class DatasetResult:
+    """The results of one record; ``series`` (time series, spectra) is kept for plotting only."""
+
+    name: str
+    role: str
+    n_samples: int
+    residual_start: int
+    in_residual_tests: bool
+    fit: dict
+    whiteness: dict
+    independence: dict
+    psd: dict
+    coherence: dict
+    series: dict = field(default_factory=dict, repr=False)
+
+    def to_dict(self) -> dict:
+        """Plain form (series left out)."""
+        return _strip_series(
+            {
+                "name": self.name,
+                "role": self.role,
+                "n_samples": self.n_samples,
+                "residual_start": self.residual_start,
+                "in_residual_tests": self.in_residual_tests,
+                "fit": self.fit,
+                "whiteness": self.whiteness,
+                "independence": self.independence,
+                "psd": self.psd,
+                "coherence": self.coherence,
+            }
+        )
+
+
+@dataclass
+class ValidationReport:
+    """Everything ``sysdiag validate`` found, with :meth:`to_dict` for the artifact."""
+
+    verdict: str
+    tests: dict[str, TestResult]
+    datasets: list[DatasetResult]
+    notes: list[str]
+    model: dict
+    sampling: dict
+    criteria: dict
+    residual_datasets: list[str]
+    series: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def failed(self) -> list[str]:
+        """Required tests that failed."""
+        return [n for n, t in self.tests.items() if t.required and not t.passed]
+
+    @property
+    def passed(self) -> bool:
+        """Whether the verdict is ``"pass"``."""
+        return self.verdict == "pass"
+
+    def to_dict(self) -> dict:
+        """The validation artifact's content (without the envelope)."""
+        return {
+            "verdict": self.verdict,
+            "failed_tests": self.failed,
+            "tests": {n: t.to_dict() for n, t in self.tests.items()},
+            "datasets": [d.to_dict() for d in self.datasets],
+            "notes": list(self.notes),
+            "model": self.model,
+            "sampling": self.sampling,
+            "criteria": self.criteria,
+            "residual_datasets": list(self.residual_datasets),
+        }
+
+
+def validate(
+    model: Model,
+    datas: IOData | list[IOData],
+    cfg: ValidateConfig | None = None,
+    estimation_data: IOData | None = None,
+    names: list[str] | None = None,
+    estimation_name: str = "estimation",
+) -> ValidationReport:
+    """Validate a model on one or more datasets.
+
+    Parameters
+    ----------
+    model : Model
+        The model (any structure).
+    datas : IOData or list of IOData
+        Validation records, with the model's channels and sample time.
+    cfg : ValidateConfig, optional
+        Tests, thresholds, initial-state handling (defaults when None).
+    estimation_data : IOData, optional
+        The estimation record: its residuals join the residual tests (``cfg.residual_data``)
+        and its fit is reported.
+    names : list of str, optional
+        Dataset names for the report (default ``dataset1``, ...).
+    estimation_name : str
+        Name of the estimation record.
+
+    Returns
+    -------
+    ValidationReport
+
+    Raises
+    ------
+    InputDataError
+        No dataset, channels or sample time that do not match the model, records too short
+        for the residual tests, a predictor that diverges on the data.
+    """
+    cfg = cfg or ValidateConfig()
+    records = datas if isinstance(datas, list | tuple) else [datas]
+    if not records:
+        raise InputDataError("validate: no validation dataset given")
+    names = list(names) if names else [f"dataset{k + 1}" for k in range(len(records))]
+    entries = [(n, "validation", d) for n, d in zip(names, records, strict=True)]
+    if estimation_data is not None:
+        entries.append((estimation_name, "estimation", estimation_data))
+    for name, _, data in entries:
+        _check_compatible(model, data, name)
+    use = _residual_roles(cfg.residual_data, estimation_data is not None)
+    results, pooled = _evaluate(model, entries, cfg, use)
+    u_rms = _rms([d.u for _, _, d in entries])
+    y_rms = _rms([d.y for _, _, d in entries])
+    sampling = sampling_diagnosis(model, pair_weights(model, u_rms, y_rms))
+    tests = build_tests(model, cfg, results, pooled, sampling)
+    required = set(cfg.require) | ({"fit"} if cfg.min_fit_percent is not None else set())
+    for name, test in tests.items():
+        test.required = name in required
+    verdict = "fail" if any(t.required and not t.passed for t in tests.values()) else "pass"
+    return ValidationReport(
+        verdict=verdict,
+        tests={n: tests[n] for n in TEST_NAMES if n in tests},
+        datasets=results,
+        notes=build_notes(tests, sampling),
+        model={
+            "structure": model.structure,
+            "ts": model.ts,
+            "orders": _orders(model),
+            "channel_pairs": model.poles_zeros(),
+        },
+        sampling=sampling,
+        criteria=criteria(model),
+        residual_datasets=[r.name for r in results if r.in_residual_tests],
+        series={"pooled": pooled},
+    )
+
+
+# -- evaluation per dataset -----------------------------------------------------------------------
+
+
+def _residual_roles(choice: str, has_estimation: bool) -> set[str]:
+    if choice == "validation" or (choice == "estimation" and not has_estimation):
+        return {"validation"}
+    return {"estimation"} if choice == "estimation" else {"validation", "estimation"}
+
+
+def _evaluate(model: Model, entries, cfg: ValidateConfig, use: set[str]):
+    ny, nu, max_lag = model.n_outputs, model.n_inputs, cfg.max_lag
+    n_noise = noise_parameter_count(model)
+    segs: dict[int, list[Segment]] = {i: [] for i in range(ny)}
+    results = []
+    for name, role, data in entries:
+        result, data_segs = _evaluate_one(model, name, role, data, cfg, n_noise)
+        result.in_residual_tests = role in use and bool(data_segs)
+        if result.in_residual_tests:
+            for i, seg in enumerate(data_segs):
+                segs[i].append(seg)
+        results.append(result)
+    if not any(segs[i] for i in range(ny)):
+        raise InputDataError(
+            f"validate: no record has the {max(MIN_SAMPLES, max_lag + 2)} residual samples the "
+            f"residual tests need with max_lag = {max_lag}",
+            hint="give longer records or a smaller validate.max_lag",
+        )
+    pooled: dict = {"whiteness": {}, "independence": {}}
+    outputs, inputs = entries[0][2].outputs, entries[0][2].inputs
+    for i in range(ny):
+        white = whiteness(segs[i], max_lag, cfg, n_noise)
+        pooled["whiteness"][outputs[i].name] = white
+        for j in range(nu):
+            pair = f"{outputs[i].name}/{inputs[j].name}"
+            pooled["independence"][pair] = _assess_feedback(
+                independence(segs[i], j, max_lag, cfg), white
+            )
+    return results, pooled
+
+
+def _assess_feedback(indep: dict, white: dict) -> dict:
+    """Feedback is only diagnosed from white residuals (see the module docstring of
+    :mod:`sysdiag.validation.residuals`)."""
+    fb = indep["feedback"]
+    fb["assessed"] = bool(white["passed"])
+    fb["correlated"] = fb["suspected"]
+    fb["suspected"] = fb["suspected"] and fb["assessed"]
+    return indep
+
+
+def _evaluate_one(model: Model, name: str, role: str, data: IOData, cfg, n_noise: int):
+    """Residuals, per-record residual tests, fit, PSD and coherence of one record."""
+    max_lag = cfg.max_lag
+    e = residuals(model, data, cfg.initial_state, cfg.discard_samples)
+    start = prediction_start(model, cfg.initial_state, cfg.discard_samples, data.n_samples)
+    if not np.all(np.isfinite(e[start:])):
+        raise InputDataError(
+            f"{name}: the model's predictor diverges on this record",
+            hint="the noise model (C, D or the Kalman predictor) must be stable",
+        )
+    white, indep, segs = {}, {}, []
+    if data.n_samples - start >= max(MIN_SAMPLES, max_lag + 2):
+        for i, cout in enumerate(data.outputs):
+            seg = Segment(e[start:, i], data.u[start:])
+            segs.append(seg)
+            white[cout.name] = whiteness([seg], max_lag, cfg, n_noise)
+            for j, cin in enumerate(data.inputs):
+                ind = independence([seg], j, max_lag, cfg)
+                indep[f"{cout.name}/{cin.name}"] = _assess_feedback(ind, white[cout.name])
+    fit = fit_metrics(model, data, cfg)
+    y_sim = fit["_series"]["y_sim"]
+    psd = {
+        c.name: psd_comparison(data.y[:, i], y_sim[:, i], data.ts, cfg)
+        for i, c in enumerate(data.outputs)
+    }
+    coherence = coherence_check(data, cfg.coherence_threshold)
+    result = DatasetResult(
+        name=name,
+        role=role,
+        n_samples=data.n_samples,
+        residual_start=start,
+        in_residual_tests=False,
+        fit=fit,
+        whiteness=white,
+        independence=indep,
+        psd=psd,
+        coherence=coherence,
+    )
+    result.series = {"time": data.time, "y": data.y, "u": data.u, "e": e, **fit["_series"]}
+    result.series["psd"] = {k: v.get("_series") for k, v in psd.items()}
+    result.series["coherence"] = coherence.get("_series")
+    return result, segs
+
+
+# -- tests ----------------------------------------------------------------------------------------
+
+
+def _orders(model: Model):
+    if model.poly is not None:
+        return [b.orders for b in model.poly]
+    return {"nx": int(model.ss.A.shape[0])}
+
+
+def _check_compatible(model: Model, data: IOData, name: str) -> None:
+    if data.u.shape[1] != model.n_inputs or data.y.shape[1] != model.n_outputs:
+        raise InputDataError(
+            f"{name}: has {data.u.shape[1]} input(s) and {data.y.shape[1]} output(s), the model "
+            f"{model.n_inputs} and {model.n_outputs}"
+        )
+    if abs(data.ts - model.ts) > TS_REL_TOL * model.ts:
+        raise InputDataError(
+            f"{name}: sample time {data.ts:g} s differs from the model's {model.ts:g} s",
+            hint="validate on data sampled like the estimation data",
+        )
+    if not (np.all(np.isfinite(data.u)) and np.all(np.isfinite(data.y))):
+        raise InputDataError(f"{name}: the data contain NaN or infinite values")
+
+
+def _rms(arrays: list[np.ndarray]) -> np.ndarray:
+    """RMS per column about each record's mean, over all records."""
+    return np.sqrt(np.mean(np.vstack([a - a.mean(axis=0) for a in arrays]) ** 2, axis=0))
+
+
+def _strip_series(obj):
+    if isinstance(obj, dict):
+        return {k: _strip_series(v) for k, v in obj.items() if k != "_series"}
+    if isinstance(obj, list):
+        return [_strip_series(v) for v in obj]
+    return obj
