@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from sysdiag.errors import InputDataError
+
+#: Relative tolerance within which two sample times are the same rate. One part per million
+#: drifts by one sample in a million; time stamps rounded to ten significant digits (what a
+#: spreadsheet export keeps) stay well inside it once the sample time is fitted to all of them.
+TS_RTOL = 1e-6
 
 QUANTITIES = (
     "force",
@@ -147,3 +154,77 @@ def _as_2d(a, name: str) -> np.ndarray:
     if arr.ndim != 2:
         raise InputDataError(f"{name} must be 1-D or 2-D (n_samples, n_channels), got {arr.ndim}-D")
     return arr
+
+
+def same_ts(a: float, b: float, rtol: float = TS_RTOL) -> bool:
+    """Whether sample times ``a`` and ``b`` agree within the relative tolerance ``rtol``."""
+    return abs(a - b) <= rtol * max(abs(a), abs(b))
+
+
+def format_ts_pair(a: float, b: float) -> tuple[str, str]:
+    """Two sample times with the fewest significant digits (at least 6) that tell them apart."""
+    for digits in range(6, 18):
+        sa, sb = f"{a:.{digits}g}", f"{b:.{digits}g}"
+        if sa != sb:
+            return sa, sb
+    return repr(float(a)), repr(float(b))
+
+
+def check_like(
+    data: IOData, n_inputs: int, n_outputs: int, ts: float, label: str, other: str
+) -> None:
+    """Refuse a record whose channel counts or sample time differ from a reference.
+
+    Parameters
+    ----------
+    data : IOData
+        The record to check.
+    n_inputs, n_outputs : int
+        The reference's channel counts.
+    ts : float
+        The reference's sample time in s.
+    label : str
+        What the record is called in the message (a file name, ``"record 2"``).
+    other : str
+        What the reference is called (``"the model's"``, ``"record 1's"``).
+
+    Raises
+    ------
+    InputDataError
+        One line naming ``label``: the counts, or both sample times with enough digits to
+        show how they differ (tolerance :data:`TS_RTOL`).
+    """
+    if data.u.shape[1] != n_inputs or data.y.shape[1] != n_outputs:
+        raise InputDataError(
+            f"{label}: has {data.u.shape[1]} input(s) and {data.y.shape[1]} output(s), "
+            f"{other} {n_inputs} and {n_outputs}"
+        )
+    if not same_ts(data.ts, ts):
+        mine, theirs = format_ts_pair(data.ts, ts)
+        raise InputDataError(f"{label}: sample time {mine} s differs from {other} {theirs} s")
+
+
+def check_records(records: Sequence[IOData], labels: Sequence[str] | None = None) -> None:
+    """Refuse records whose channel counts or sample times differ from the first one's.
+
+    Records are named by ``labels`` or, by default, ``record 1``, ``record 2``, ... (1-based).
+
+    Raises
+    ------
+    InputDataError
+        No record, or the first record that differs (see :func:`check_like`).
+    """
+    if not records:
+        raise InputDataError("no record given")
+    names = list(labels) if labels is not None else [f"record {k + 1}" for k in range(len(records))]
+    first = records[0]
+    for rec, name in zip(records[1:], names[1:], strict=True):
+        check_like(rec, first.u.shape[1], first.y.shape[1], first.ts, name, f"{names[0]}'s")
+
+
+def data_digest(data: IOData) -> str:
+    """sha256 of a record's input and output arrays (what a model records of its data)."""
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(data.u).tobytes())
+    h.update(np.ascontiguousarray(data.y).tobytes())
+    return h.hexdigest()

@@ -194,7 +194,7 @@ def test_help_has_an_example(sysdiag):
 @pytest.mark.slow
 def test_armax_passes_and_arx_fails_over_seeds_and_fit_gap_distribution(tmp_path):
     """Robustness over noise seeds (core calls on the same config experiments)."""
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.identify.config import IdentifyConfig
     from sysdiag.identify.registry import fit
     from sysdiag.pipeline.acquire import run_acquire

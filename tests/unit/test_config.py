@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from sysdiag.config.schema import config_json_schema, load_config
+from sysdiag.config.loader import load_config
+from sysdiag.config.schema import config_json_schema
 from sysdiag.errors import ConfigError
 
 

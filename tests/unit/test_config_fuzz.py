@@ -6,7 +6,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sysdiag.config.schema import load_config
+from sysdiag.config.loader import load_config
 from sysdiag.errors import ConfigError
 
 KEYS = [

@@ -1,7 +1,8 @@
 """Scenario suite of the issue's "done when": false-alarm, detection, isolation, coverage, delay.
 
 Every run draws a new input and noise realisation and identifies its own baseline on a healthy
-record (:mod:`sysdiag.testing.diagnosis_scenarios`), so the rates are the method's. The nozzle and twin
+record (:mod:`sysdiag.testing.diagnosis_scenarios`), so the rates are the method's. The nozzle
+and twin
 rotor suites run at full size (200 healthy, 100 per fault; each test well under 20 s). The
 online suite (100 runs of 30 s records with the recursive detector, about two minutes) is
 marked ``slow``; its fast version runs 6 records and allows the number of bad runs that a

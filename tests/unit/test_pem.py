@@ -10,8 +10,8 @@ import pytest
 
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError, EstimationError
-from sysdiag.identify.pem import estimator as pem
 from sysdiag.identify.config import IdentifyConfig
+from sysdiag.identify.pem import estimator as pem
 from sysdiag.identify.pem.estimator import fit_pem
 from sysdiag.identify.pem.predictor import (
     Orders,
@@ -406,6 +406,9 @@ def test_config_errors(kwargs, match):
 def test_core_is_silent_and_free_of_cli_libraries(capsys):
     fit_pem(trms_data(0), IdentifyConfig(structure="armax", na=4, nb=4, nc=1))
     assert capsys.readouterr() == ("", "")
-    code = "import sys, sysdiag.identify.pem.estimator; print(sorted({'click', 'rich'} & set(sys.modules)))"
+    code = (
+        "import sys, sysdiag.identify.pem.estimator; "
+        "print(sorted({'click', 'rich'} & set(sys.modules)))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

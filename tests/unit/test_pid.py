@@ -9,7 +9,7 @@ import control
 import numpy as np
 import pytest
 
-from sysdiag.config.schema import load_config
+from sysdiag.config.loader import load_config
 from sysdiag.errors import EstimationError, InputDataError
 from sysdiag.pid.config import PidConfig
 from sysdiag.pid.loop import Pid, closed_loop, linear_steps, simulate_loop

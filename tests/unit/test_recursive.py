@@ -8,8 +8,8 @@ from scipy import signal
 
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError, EstimationError
-from sysdiag.identify.recursive import estimators as recursive
 from sysdiag.identify.config import IdentifyConfig
+from sysdiag.identify.recursive import estimators as recursive
 from sysdiag.identify.recursive.estimators import (
     RecursiveTrajectory,
     fit_recursive,

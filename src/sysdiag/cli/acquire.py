@@ -86,7 +86,7 @@ def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_va
     Stream a microcontroller's 't,u,y' lines for 10 s:
     $ sysdiag acquire --serial /dev/ttyACM0 --baud 115200 --duration 10 -o live.h5
     """
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.pipeline.acquire import run_acquire
 
     flags = _flag_overrides(**flag_values)

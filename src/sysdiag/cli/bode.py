@@ -98,7 +98,7 @@ def bode(
           --require-coherence --json
     $ sysdiag bode model.json --data multisine.h5 --method periodic --period 1000 -o frf.csv
     """
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.pipeline.bode import run_bode
 
     flags = []

@@ -28,7 +28,8 @@ def check(path, overrides, out: Output):
     $ sysdiag config check configs/nozzle.yaml
     $ sysdiag config check configs/nozzle.yaml --set acquire.seed=4 --json
     """
-    from sysdiag.config.schema import dump_section, load_config
+    from sysdiag.config.loader import load_config
+    from sysdiag.config.schema import dump_section
 
     cfg = load_config(path, list(overrides))
     if out.json:

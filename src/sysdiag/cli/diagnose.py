@@ -67,7 +67,7 @@ def diagnose(
     Watch a long record for a change with the recursive estimator:
     $ sysdiag diagnose --online --baseline model.json long.h5 -o diagnosis.json
     """
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.errors import VerdictFailure
     from sysdiag.pipeline.diagnose import run_diagnose
 

@@ -80,7 +80,7 @@ def extract_params(
     """
     import json
 
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.pipeline.extract_params import run_extract_params
 
     flags = []

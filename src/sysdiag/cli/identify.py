@@ -100,7 +100,7 @@ def identify(
     """
     import json
 
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.pipeline.identify import run_identify
 
     flags = []

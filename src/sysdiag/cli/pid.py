@@ -49,7 +49,7 @@ def pid(
     Exit codes: 2 for an unstable plant given to a rule that needs a stable one (SIMC,
     IMC, Ziegler-Nichols) or a bad config; 3 when no stabilising PID meets the limits.
     """
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.pipeline.pid import run_pid
 
     flags = []

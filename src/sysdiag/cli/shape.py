@@ -63,7 +63,7 @@ def shape(
     Exit codes: 2 for a shaper for a mode the model lacks, a frequency at or above Nyquist,
     or a bad command file.
     """
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.errors import UsageError
     from sysdiag.pipeline.shape import run_shape
 

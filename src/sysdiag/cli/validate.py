@@ -60,7 +60,7 @@ def validate(
     A fit requirement and a 5-step prediction:
     $ sysdiag validate model.json valid.h5 --min-fit 80 --horizon 5 -o validation.json --json
     """
-    from sysdiag.config.schema import load_config
+    from sysdiag.config.loader import load_config
     from sysdiag.errors import VerdictFailure
     from sysdiag.pipeline.validate import run_validate
 

@@ -1,6 +1,7 @@
 """The ``pid:`` config section: the plant (when no model is given), tuning and actuator.
 
-The plant is any plant of :mod:`sysdiag.plants.simulate` (``sdof``, ``tf``, ``ss``, ``polynomial``) or a
+The plant is any plant of :mod:`sysdiag.plants.simulate` (``sdof``, ``tf``, ``ss``,
+``polynomial``) or a
 ``gimbal``: the servo-driven nozzle of the ICCMS 2012 paper (:mod:`sysdiag.pid.plant`)::
 
     pid:

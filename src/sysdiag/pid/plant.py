@@ -1,6 +1,7 @@
 """The plant of a PID loop: a discrete SISO state space at the controller's sample time.
 
-It comes from an identified model (:class:`sysdiag.model.types.Model`, at the model's ``ts``) or from
+It comes from an identified model (:class:`sysdiag.model.types.Model`, at the model's ``ts``)
+or from
 the ``pid.plant`` description: any plant of :mod:`sysdiag.plants.simulate`, or the ``gimbal`` of
 :class:`sysdiag.pid.config.GimbalPlant`, realised in continuous time with the states
 

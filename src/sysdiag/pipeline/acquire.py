@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sysdiag.acquire.config import AcquireConfig
 from sysdiag.artifacts.atomic import check_output_path
 from sysdiag.artifacts.dataset import DatasetWriter, dataset_format, write_dataset
 from sysdiag.artifacts.envelope import make_envelope
-from sysdiag.config.schema import AcquireConfig, SysdiagConfig, dump_section
+from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.data import Channel, IOData
 from sysdiag.errors import ConfigError
 

@@ -4,8 +4,10 @@ The input's artifact kind decides what can be extracted (``TEMPLATES_BY_KIND``):
 
 * a model (``.json``): ``sdof`` -- m, k, c, fn, zeta by the exact pole/gain map and/or the paper's
   FRF reading (:func:`sysdiag.params.sdof.sdof_from_model`) -- or ``modal`` (modes, time constants,
-  zeros, delay); the modal analysis (:func:`sysdiag.modal.analysis.modal_analysis`) is always stored;
-* a frf (``.csv``): ``lscf`` (PolyMAX stabilization chart, :func:`sysdiag.modal.analysis.lscf_fit`) or
+  zeros, delay); the modal analysis (:func:`sysdiag.modal.analysis.modal_analysis`) is always
+  stored;
+* a frf (``.csv``): ``lscf`` (PolyMAX stabilization chart,
+  :func:`sysdiag.modal.analysis.lscf_fit`) or
   ``sdof`` by reading the measured curve (:func:`read_frf_sdof`);
 * a dataset (``.h5``/``.csv``): ``rigid_stage`` or ``linear`` time-domain templates.
 

@@ -233,7 +233,7 @@ def generate_noise(
     return noise, info
 
 
-# --- discrete-time linear-system helpers used by sysdiag.plants.simulate ----------------------------
+# --- discrete-time linear-system helpers used by sysdiag.plants.simulate ---
 
 
 def companion_realization(num: np.ndarray, den: np.ndarray):

@@ -496,7 +496,8 @@ def simulate(
         ``u_applied = actuator_faults(u)``; ``y_clean`` is the noise-free plant output (with
         parameter steps) driven by ``u_applied``; ``y = sensor_faults(y_clean + noise)``.
         ``info`` holds ``n_samples``, ``ts``, ``noise`` (see
-        :func:`sysdiag.plants.noise.generate_noise`) and ``faults``: one record per fault (parameter,
+        :func:`sysdiag.plants.noise.generate_noise`) and ``faults``: one record per fault
+        (parameter,
         then actuator, then sensor faults) with kind, channels, start_sample, active_samples.
 
     Raises

@@ -1,7 +1,8 @@
 """Modal plots for ``extract-params``: the LSCF stabilization chart and the pole-zero map.
 
 Rendering only: every number drawn comes from the core (:func:`sysdiag.modal.analysis.
-stabilization_chart_data`, :func:`sysdiag.pipeline.extract_params.pole_zero_data`). The figures are built on
+stabilization_chart_data`, :func:`sysdiag.pipeline.extract_params.pole_zero_data`). The figures
+are built on
 matplotlib's object API with the Agg canvas (no pyplot state, no display) and saved with an
 explicit ``format``, so a temporary path without a ``.png`` suffix (an atomic write) works.
 """
@@ -138,7 +139,8 @@ def plot_pole_zero(
     Parameters
     ----------
     pz : dict
-        :func:`sysdiag.pipeline.extract_params.pole_zero_data` output: ``ts`` and ``pairs`` mapping each
+        :func:`sysdiag.pipeline.extract_params.pole_zero_data` output: ``ts`` and ``pairs``
+        mapping each
         ``"output/input"`` to ``poles`` and ``zeros`` (``[re, im]``) and ``non_minimum_phase``
         (one bool per zero).
     path : path-like

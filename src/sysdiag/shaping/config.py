@@ -1,9 +1,7 @@
-"""The ``shape:`` and ``pid:`` config sections.
+"""The ``shape:`` config section.
 
 ``shape:`` lists the command shapers to design from a model's modes, the command they shape and
 how the result is judged (see :mod:`sysdiag.shaping.design` and :mod:`sysdiag.shaping.evaluate`).
-``pid:`` (:class:`sysdiag.pid.config.PidConfig`) describes the plant when no model is given, the
-tuning method and the actuator; it lives in :mod:`sysdiag.pid.config` and is re-exported here.
 
 Example::
 
@@ -23,14 +21,12 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from sysdiag.config.base import StrictModel
-from sysdiag.pid.config import PidConfig
 
 __all__ = [
     "FILTER_TYPES",
     "IMPULSE_TYPES",
     "SHAPER_TYPES",
     "CommandSpec",
-    "PidConfig",
     "RobustnessSpec",
     "ShapeConfig",
     "ShaperSpec",

@@ -33,7 +33,8 @@ sum_d N_d``. The per-record correlations are reported too.
   there means that the input depends on past outputs -- feedback in the data -- and is reported
   as ``feedback_suspected``, not as a failure of the model. Both cross-correlation tests assume
   white residuals: with coloured residuals and a coloured input they reject without any
-  feedback, so :mod:`sysdiag.validation.validate` reports feedback only when the whiteness test passes.
+  feedback, so :mod:`sysdiag.validation.validate` reports feedback only when the whiteness
+  test passes.
 """
 
 from __future__ import annotations
