@@ -41,7 +41,7 @@ bode: $(RUNS)/frf.csv
 
 $(RUNS)/frf.csv: $(RUNS)/model.json $(RUNS)/data.h5 $(CONFIG)
 	$(SYSDIAG) bode $(RUNS)/model.json --data $(RUNS)/data.h5 -c $(CONFIG) -o $@ \
-	    --plot $(RUNS)/bode.png
+	    --plot $(RUNS)
 
 params: $(RUNS)/params.json $(RUNS)/params_disp.json
 

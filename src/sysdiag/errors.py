@@ -57,9 +57,3 @@ class EstimationError(SysdiagError):
     """Estimation failed: poor excitation, no convergence, singular problem (exit 3)."""
 
     exit_code = 3
-
-
-class InternalError(SysdiagError):
-    """A bug in sysdiag (exit 4)."""
-
-    exit_code = 4

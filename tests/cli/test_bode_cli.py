@@ -44,13 +44,14 @@ def nozzle(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def bode_png(nozzle, tmp_path_factory):
-    """``bode --data --plot bode.png`` run once for the tests that only read its outputs."""
+    """``bode --data --plot DIR`` (the frf's own folder) run once for the tests that only read
+    its outputs; the SISO plot is DIR/bode.png."""
     data, model = nozzle
     out = tmp_path_factory.mktemp("bode")
-    frf, png = out / "frf.csv", out / "bode.png"
-    args = ["bode", model, "--data", data, "-o", frf, "--plot", png, "--nperseg", NPERSEG, "-q"]
+    frf = out / "frf.csv"
+    args = ["bode", model, "--data", data, "-o", frf, "--plot", out, "--nperseg", NPERSEG, "-q"]
     assert run([str(a) for a in args]) == 0
-    return frf, out / "frf_data.csv", png
+    return frf, out / "frf_data.csv", out / "bode.png"
 
 
 def _true_accel_frf(freq_hz: np.ndarray) -> np.ndarray:
@@ -113,15 +114,28 @@ def test_png_plot_is_a_valid_image(bode_png):
     assert height > 0 and width > 0 and channels in (3, 4)
 
 
-def test_svg_plot(nozzle, tmp_path):
+def test_svg_plot_in_a_new_folder(nozzle, tmp_path):
     data, model = nozzle
-    svg = tmp_path / "bode.svg"
+    plots = tmp_path / "plots"
     code = run([str(a) for a in ["bode", model, "--data", data, "-o", tmp_path / "f.csv",
-                                 "--plot", svg, "-q"]])  # fmt: skip
+                                 "--plot", plots, "--plot-format", "svg", "-q"]])  # fmt: skip
     assert code == 0
+    svg = plots / "bode.svg"
     root = ET.parse(svg).getroot()
     assert root.tag.endswith("svg") and svg.stat().st_size > 0
-    assert _files(tmp_path) == {"f.csv", "f_data.csv", "bode.svg"}
+    assert _files(tmp_path) == {"f.csv", "f_data.csv", "plots"}
+    assert _files(plots) == {"bode.svg"}
+
+
+def test_plot_names_a_folder_not_a_file(sysdiag, nozzle, tmp_path):
+    _, model = nozzle
+    taken = tmp_path / "bode.png"
+    taken.write_bytes(b"")
+    r = sysdiag("bode", model, "-o", tmp_path / "f.csv", "--plot", taken)
+    assert r.code == EXIT_USAGE and len(r.err_lines) == 1 and "folder" in r.err
+    assert _files(tmp_path) == {"bode.png"}
+    r = sysdiag("bode", model, "-o", tmp_path / "f.csv", "--plot", tmp_path, "--plot-format", "pdf")
+    assert r.code == EXIT_USAGE and len(r.err_lines) == 1 and "--plot-format" in r.err
 
 
 def test_json_summary(sysdiag, nozzle, tmp_path):
@@ -196,7 +210,7 @@ def test_bad_input_is_exit_2_one_line_nothing_left(sysdiag, nozzle, tmp_path, ca
     else:
         other = _other_channels_dataset(tmp_path)
         args, named = [model, "--data", other, "-o", out], other.name
-    r = sysdiag("bode", *args, "--plot", work / "bode.png")
+    r = sysdiag("bode", *args, "--plot", work / "plots")
     assert r.code == EXIT_USAGE
     assert len(r.err_lines) == 1 and r.err_lines[0].startswith("error: ")
     assert named in r.err
@@ -206,7 +220,7 @@ def test_bad_input_is_exit_2_one_line_nothing_left(sysdiag, nozzle, tmp_path, ca
 
 
 def test_failed_plot_leaves_no_partial_output(sysdiag, nozzle, tmp_path, monkeypatch):
-    from sysdiag.plotting import bode as plotting
+    from sysdiag.plotting import common as plotting  # where pipeline/bode.py takes save_figure
 
     def broken(fig, path, fmt):
         Path(path).write_bytes(b"half a picture")
@@ -215,10 +229,10 @@ def test_failed_plot_leaves_no_partial_output(sysdiag, nozzle, tmp_path, monkeyp
     monkeypatch.setattr(plotting, "save_figure", broken)
     data, model = nozzle
     r = sysdiag(
-        "bode", model, "--data", data, "-o", tmp_path / "f.csv", "--plot", tmp_path / "b.png"
+        "bode", model, "--data", data, "-o", tmp_path / "f.csv", "--plot", tmp_path / "plots"
     )
     assert r.code == EXIT_INTERNAL and len(r.err_lines) == 1
-    assert _files(tmp_path) == set()
+    assert _files(tmp_path) == set()  # nor the plot folder the run created
 
 
 def test_no_coherent_band_warns_or_exits_3(sysdiag, nozzle, tmp_path):

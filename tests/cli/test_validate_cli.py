@@ -211,8 +211,8 @@ def test_armax_passes_and_arx_fails_over_seeds_and_fit_gap_distribution(tmp_path
         for exp in ("estimation", *VALIDATION):
             run_acquire(cfg, tmp_path / f"{exp}.h5", exp)
             recs[exp] = read_dataset(tmp_path / f"{exp}.h5")
-        armax, _ = fit(recs["estimation"], cfg.identify)
-        arx, _ = fit(recs["estimation"], IdentifyConfig(structure="arx", na=2, nb=2, nk=1))
+        armax = fit(recs["estimation"], cfg.identify).model
+        arx = fit(recs["estimation"], IdentifyConfig(structure="arx", na=2, nb=2, nk=1)).model
         vals = [recs[v] for v in VALIDATION]
         rep = validate(armax, vals, cfg.validate_, recs["estimation"], list(VALIDATION))
         passes += rep.verdict == "pass"

@@ -10,8 +10,9 @@ from scipy import signal
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError, EstimationError, InputDataError
 from sysdiag.identify.arx import arx_triangle, fit_arx, fit_arx_block
-from sysdiag.identify.config import IdentifyConfig
+from sysdiag.identify.config import STRUCTURES, IdentifyConfig
 from sysdiag.identify.criteria import information_criteria, nrmse_fit
+from sysdiag.identify.registry import ESTIMATORS, FitResult, fit
 from sysdiag.identify.regressors import arx_regressor, max_lag, per_input
 from sysdiag.plants.simulate import simulate
 
@@ -198,6 +199,23 @@ def test_missing_channels_and_bad_orders():
     with pytest.raises(InputDataError, match="NaN"):
         fit_arx(IOData(u, y, 1.0), IdentifyConfig())
     assert per_input(None, 2, 7, "nb") == [7, 7]
+
+
+def test_records_that_differ_are_refused_by_number():
+    y, u = random_record(200, 2, seed=5)
+    first = IOData(u, y, 1.0)
+    with pytest.raises(InputDataError, match=r"record 2: has 1 input\(s\) and 1 output\(s\)"):
+        fit_arx([first, IOData(u[:, :1], y, 1.0)], IdentifyConfig())
+    with pytest.raises(InputDataError, match="dataset 2: sample time 1.001 s differs from"):
+        fit([first, IOData(u, y, 1.001)], IdentifyConfig())
+
+
+def test_every_structure_has_an_estimator():
+    assert set(ESTIMATORS) == set(STRUCTURES)
+    y, u = random_record(300, 1, seed=6)
+    result = fit(IOData(u, y, 1.0), IdentifyConfig(na=1, nb=1))
+    assert isinstance(result, FitResult) and result.grid is None and result.trajectory is None
+    assert result.model.info["data_sha256"] and result.model.preprocessing == {"steps": {}}
 
 
 SPEED_FACTOR = 2.0  # fit_arx against the numpy floor (regressor + lstsq)

@@ -13,20 +13,21 @@ from sysdiag.data import IOData
 from sysdiag.diagnosis.calibration import calibrate, calibrated_model
 from sysdiag.diagnosis.change import _cusum_null, cusum_paths, cusum_test, glr_test
 from sysdiag.diagnosis.config import DiagnoseConfig
-from sysdiag.diagnosis.diagnose import alpha_split, check_baseline, check_compatible, diagnose
+from sysdiag.diagnosis.diagnose import check_baseline, check_compatible, diagnose
 from sysdiag.diagnosis.isolation import SDOF_SIGNATURES, isolate_sdof
 from sysdiag.diagnosis.param_change import physical, refit_config, sdof_arrays
 from sysdiag.diagnosis.residuals import (
     Residuals,
-    ljung_box,
     mean_test,
     prediction_errors,
+    residual_whiteness,
     tail_threshold,
 )
 from sysdiag.diagnosis.segment import segment_refit
 from sysdiag.diagnosis.types import DetectorResult, Fault
 from sysdiag.errors import InputDataError
 from sysdiag.params.sdof import sdof_from_model
+from sysdiag.stats.multiple import alpha_split
 from sysdiag.testing.diagnosis_scenarios import NOZZLE_CHANNELS, baseline, nozzle_record
 
 ALPHA = 0.01
@@ -56,14 +57,6 @@ def _res(e: np.ndarray, ts: float = 0.002) -> Residuals:
     e = np.atleast_2d(e.T).T
     t = ts * np.arange(e.shape[0])
     return Residuals(e, t, np.ones_like(e), 0)
-
-
-def test_sidak_split_bounds_the_overall_rate():
-    for n in (1, 3, 7):
-        a = alpha_split(ALPHA, n)
-        assert 1 - (1 - a) ** n == pytest.approx(ALPHA)
-        assert alpha_split(ALPHA, n, "bonferroni") == pytest.approx(ALPHA / n)
-        assert alpha_split(ALPHA, n, "bonferroni") <= a
 
 
 def test_tail_threshold_recovers_known_quantiles():
@@ -104,8 +97,9 @@ def test_residual_tests_on_the_baseline_own_kind_of_data(base, healthy):
     res = prediction_errors(base, healthy)
     assert res.e.shape == (healthy.n_samples, 1)
     assert not mean_test(res, ALPHA).alarm
-    q = ljung_box(res.e, 20)[0]
-    assert q < stats.chi2.isf(ALPHA, 20)
+    white = residual_whiteness(res.e, 20, ALPHA)
+    assert white.dof == 20 and white.threshold == pytest.approx(stats.chi2.isf(ALPHA, 20))
+    assert white.statistic[0] < white.threshold
     biased = IOData(healthy.u, healthy.y + 0.05 * healthy.y.std(), healthy.ts, *NOZZLE_CHANNELS)
     assert mean_test(prediction_errors(base, biased), ALPHA).alarm
 

@@ -326,8 +326,7 @@ def test_phase_is_unwrapped_and_columns_complete():
     assert np.all(np.isnan(cols["coherence_a_m_s2/force_N"]))  # no coherence, no band: NaN
     assert np.all(np.isnan(cols["mag_db_low_b_m_s2/force_N"]))
     np.testing.assert_allclose(cols["mag_db_b_m_s2/force_N"], 0.0, atol=1e-12)
-    frame = fr.to_frame()
-    assert list(frame.columns) == list(cols) and len(frame) == 10
+    assert all(col.shape == (10,) for col in cols.values())
 
 
 def test_to_dict_round_trip_through_json():

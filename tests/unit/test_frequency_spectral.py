@@ -289,7 +289,7 @@ def test_spectral_errors():
         spectral_estimate(two, "h2")
     with pytest.raises(ConfigError, match="unsmoothed ETFE"):
         spectral_estimate(two, "etfe")
-    with pytest.raises(InputDataError, match="ts"):
+    with pytest.raises(InputDataError, match="record 2: sample time 2 s differs from record 1's"):
         spectral_estimate([data, _io(data.u, data.y, 2.0)])
     with pytest.raises(ConfigError, match="one input"):
         periodic_estimate(two, 100)

@@ -15,7 +15,7 @@ from sysdiag.errors import EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.pem.estimator import fit_pem
 from sysdiag.modal.analysis import (
-    continuous_pole,
+    frequency_damping,
     lscf_fit,
     lsfd_residues,
     mac,
@@ -137,7 +137,10 @@ def test_real_pole_kinds_and_flags():
         den = np.real(np.poly([r * np.exp(0.3j), r * np.exp(-0.3j)]))
         mode = modal_analysis(_siso(den, [1.0], 1, ts)).channels["y/u"].modes[0]
         assert flag in mode["flags"]
-    assert continuous_pole(np.exp(-0.1 + 0.5j), 0.5) == pytest.approx(-0.2 + 1.0j)
+    s, wn, zeta = frequency_damping(np.exp(-0.1 + 0.5j), 0.5)
+    assert s == pytest.approx(-0.2 + 1.0j)
+    assert wn == pytest.approx(np.hypot(0.2, 1.0))
+    assert zeta == pytest.approx(0.2 / np.hypot(0.2, 1.0))
 
 
 # --- 3-DOF chain ------------------------------------------------------------------------------

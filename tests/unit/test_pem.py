@@ -14,16 +14,15 @@ from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.pem import estimator as pem
 from sysdiag.identify.pem.estimator import fit_pem
 from sysdiag.identify.pem.predictor import (
-    Orders,
     combine,
     dense_jacobian,
-    errors,
     gradient_signals,
     stabilize_poly,
     triangularize,
-    unpack,
 )
 from sysdiag.identify.pem.start import arx
+from sysdiag.model.predictor import one_step_errors
+from sysdiag.model.types import PolyBlock, PolyOrders
 from sysdiag.plants.simulate import simulate
 from sysdiag.signals.generate import generate
 
@@ -193,10 +192,10 @@ def test_bj_recovers_transfer_and_noise_model():
 
 
 GRADIENT_CASES = [
-    Orders(0, (2,), 1, 1, (2,), (1,)),  # BJ
-    Orders(4, (4,), 1, 0, (0,), (1,)),  # ARMAX (start-up correction through 1/C)
-    Orders(0, (2,), 0, 0, (2,), (0,)),  # OE, direct feed-through
-    Orders(2, (2, 3), 2, 2, (2, 1), (1, 3)),  # general, two inputs
+    PolyOrders(0, (2,), 1, 1, (2,), (1,)),  # BJ
+    PolyOrders(4, (4,), 1, 0, (0,), (1,)),  # ARMAX (start-up correction through 1/C)
+    PolyOrders(0, (2,), 0, 0, (2,), (0,)),  # OE, direct feed-through
+    PolyOrders(2, (2, 3), 2, 2, (2, 1), (1, 3)),  # general, two inputs
 ]
 
 
@@ -207,15 +206,15 @@ def test_exact_gradient_matches_finite_differences(orders):
     u = rng.standard_normal((orders.n_inputs, n))
     y = rng.standard_normal(n)
     theta = 0.3 * rng.standard_normal(orders.n_params)
-    p = unpack(theta, orders)
+    p = PolyBlock.from_parameters(theta, orders)
     for poly in (p.C, p.D, *p.F):  # keep the random point inside the stability region
         assert stabilize_poly(poly)[1] is False
-    e, ws, v = errors(p, orders, u, y)
-    jac = dense_jacobian(gradient_signals(p, orders, u, y, e, ws, v), n)
+    e, ws, v = one_step_errors(p, u, y)
+    jac = dense_jacobian(gradient_signals(p, u, y, e, ws, v), n)
     n0 = orders.n_start
 
     def err(th):
-        return errors(unpack(th, orders), orders, u, y)[0][n0:]
+        return one_step_errors(PolyBlock.from_parameters(th, orders), u, y)[0][n0:]
 
     step = np.eye(theta.size) * FD_STEP
     fd = np.column_stack([(err(theta + h) - err(theta - h)) / (2 * FD_STEP) for h in step])
@@ -228,9 +227,9 @@ def test_chunked_qr_matches_dense_normal_matrix():
     rng = np.random.default_rng(8)
     n = 3000
     u, y = rng.standard_normal((2, n)), rng.standard_normal(n)
-    p = unpack(0.3 * rng.standard_normal(orders.n_params), orders)
-    e, ws, v = errors(p, orders, u, y)
-    parts = gradient_signals(p, orders, u, y, e, ws, v)
+    p = PolyBlock.from_parameters(0.3 * rng.standard_normal(orders.n_params), orders)
+    e, ws, v = one_step_errors(p, u, y)
+    parts = gradient_signals(p, u, y, e, ws, v)
     jac = dense_jacobian(parts, n)
     r, qte = combine(triangularize(parts, e, chunk=700), parts.columns)
     scale = np.max(np.abs(jac.T @ jac))

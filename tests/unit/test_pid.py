@@ -12,12 +12,12 @@ import pytest
 from sysdiag.config.loader import load_config
 from sysdiag.errors import EstimationError, InputDataError
 from sysdiag.pid.config import PidConfig
+from sysdiag.pid.design import tune_and_verify
 from sysdiag.pid.loop import Pid, closed_loop, linear_steps, simulate_loop
 from sysdiag.pid.metrics import controller_response, loop_margins, step_metrics
 from sysdiag.pid.plant import LoopPlant, plant_from_config
 from sysdiag.pid.tuning import fit_low_order, simc_gains, tune_rule, tune_zn, ultimate_gain
 from sysdiag.pid.verify import tustin_equivalent
-from sysdiag.pipeline.pid import tune_and_verify
 
 #: Done-when limits of the optimised nozzle loop.
 MS_MAX, PM_MIN, OVERSHOOT_MAX = 1.6, 45.0, 10.0
@@ -45,7 +45,7 @@ def configs_dir_module():
 @pytest.fixture(scope="module")
 def verified(nozzle):
     cfg, plant = nozzle
-    return tune_and_verify(plant, cfg)
+    return tune_and_verify(plant, cfg.pid, cfg.shape)
 
 
 def _tf_plant(num, den, ts, **cfg) -> LoopPlant:

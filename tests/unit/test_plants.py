@@ -10,13 +10,15 @@ import pytest
 from pydantic import TypeAdapter, ValidationError
 
 from sysdiag.errors import ConfigError, InputDataError
-from sysdiag.plants.noise import simulate_discrete_ss
-from sysdiag.plants.simulate import (
+from sysdiag.model.statespace import simulate_discrete_ss
+from sysdiag.plants.config import (
     PlantConfig,
     PolynomialPlant,
     SdofPlant,
     StateSpacePlant,
     TransferFunctionPlant,
+)
+from sysdiag.plants.simulate import (
     default_output_quantity,
     discretize,
     plant_n_inputs,

@@ -8,9 +8,11 @@ import pytest
 from sysdiag.data import Channel, IOData
 from sysdiag.errors import OutputPathError
 from sysdiag.frequency import model_frequency_response, spectral_estimate
+from sysdiag.frequency.peaks import model_modes
 from sysdiag.model.types import Model, PolyBlock
-from sysdiag.pipeline.bode import model_modes, plot_paths
-from sysdiag.plotting.bode import MODE_GID, MODE_LABEL_GID, bode_figure, pretty_unit, save_figure
+from sysdiag.pipeline.bode import plot_paths
+from sysdiag.plotting.bode import MODE_GID, MODE_LABEL_GID, bode_figure
+from sysdiag.plotting.common import pretty_unit, save_figure
 
 TS = 0.002
 M, C, K = 2.0, 5.0, 6000.0
@@ -134,11 +136,14 @@ def test_one_plot_file_per_pair_for_mimo(tmp_path):
     ins = [Channel("f1", "N", role="input"), Channel("f2", "N", role="input")]
     outs = [Channel("x1", "m"), Channel("x 2", "m")]
     model = Model("arx", 0.01, ins, outs, poly=blocks)
-    names = [p.name for _, _, p in plot_paths(tmp_path / "bode.svg", model)]
-    assert names == ["bode_x1-f1.svg", "bode_x1-f2.svg", "bode_x_2-f1.svg", "bode_x_2-f2.svg"]
-    assert [p.name for _, _, p in plot_paths(tmp_path / "b.png", _sdof_model())] == ["b.png"]
+    paths = [p for _, _, p in plot_paths(tmp_path, model, "svg")]
+    assert [p.name for p in paths] == [
+        "bode_x1-f1.svg", "bode_x1-f2.svg", "bode_x_2-f1.svg", "bode_x_2-f2.svg"
+    ]  # fmt: skip
+    assert all(p.parent == tmp_path for p in paths)
+    assert [p.name for _, _, p in plot_paths(tmp_path, _sdof_model())] == ["bode.png"]
     with pytest.raises(OutputPathError):
-        plot_paths(tmp_path / "b.pdf", model)
+        plot_paths(tmp_path, model, "pdf")
 
 
 def test_pretty_unit():

@@ -7,7 +7,7 @@ import numpy as np
 from sysdiag.data import Channel
 from sysdiag.modal.analysis import lscf_fit, modal_analysis, stabilization_chart_data
 from sysdiag.model.types import Model, PolyBlock
-from sysdiag.pipeline.extract_params import pole_zero_data
+from sysdiag.params.modal import pole_zero_data
 from sysdiag.plotting.modal import plot_pole_zero, plot_stabilization
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

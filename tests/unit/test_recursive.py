@@ -16,8 +16,8 @@ from sysdiag.identify.recursive.estimators import (
     modal_trajectory,
 )
 from sysdiag.identify.recursive.kernels import numba_available
-from sysdiag.identify.recursive.output import throughput
 from sysdiag.plants.simulate import simulate
+from sysdiag.testing.recursive_throughput import throughput
 
 # --- tolerances -----------------------------------------------------------------------------
 #: RLS with lambda = 1 against the regularised batch least squares (relative, end of record).

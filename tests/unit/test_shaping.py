@@ -17,7 +17,6 @@ import pytest
 from sysdiag.data import Channel
 from sysdiag.errors import ConfigError
 from sysdiag.model.types import Model, PolyBlock
-from sysdiag.pipeline.shape import model_plant
 from sysdiag.shaping.config import ShapeConfig, ShaperSpec
 from sysdiag.shaping.design import (
     TargetMode,
@@ -36,6 +35,7 @@ from sysdiag.shaping.evaluate import (
     perturbed_plant,
     residual_ratio,
 )
+from sysdiag.shaping.simulation import model_plant
 from sysdiag.signals.generate import generate
 
 TWIN_A = [1, -3.0077, 3.5001, -1.8096, 0.3407]

@@ -172,7 +172,7 @@ def _spy_arx(monkeypatch):
 def test_residuals_equal_the_pem_estimators_errors(monkeypatch, cfg):
     data = _armax_data()
     captured = _spy_pem(monkeypatch)
-    model, _ = fit(data, IdentifyConfig(**cfg))
+    model = fit(data, IdentifyConfig(**cfg)).model
     own = np.concatenate(captured[-1].errors)
     e = residuals(model, data, initial_state="zero")[:, 0]
     start = prediction_start(model, "zero", 0, data.n_samples)
@@ -186,7 +186,7 @@ def test_residuals_equal_the_pem_estimators_errors(monkeypatch, cfg):
 def test_residuals_equal_the_arx_estimators_errors(monkeypatch):
     data = _armax_data(seed=6)
     captured = _spy_arx(monkeypatch)
-    model, _ = fit(data, IdentifyConfig(structure="arx", na=2, nb=3, nk=2))
+    model = fit(data, IdentifyConfig(structure="arx", na=2, nb=3, nk=2)).model
     own = captured[-1].residuals
     e = residuals(model, data, initial_state="zero")[:, 0]
     start = prediction_start(model, "zero", 0, data.n_samples)
@@ -200,7 +200,7 @@ def test_residuals_equal_the_subspace_estimators_errors():
     from sysdiag.identify.subspace.estimators import prediction_errors
 
     data = _armax_data(seed=7, n=600)
-    model, _ = fit(data, IdentifyConfig(structure="n4sid", order=4))
+    model = fit(data, IdentifyConfig(structure="n4sid", order=4)).model
     own = prediction_errors(model.ss, data.u, data.y)
     e = residuals(model, data, initial_state="estimate")
     np.testing.assert_allclose(e, own, rtol=0, atol=SS_RESID_TOL * np.sqrt(np.mean(own**2)))

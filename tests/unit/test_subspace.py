@@ -17,7 +17,7 @@ from sysdiag.errors import ConfigError, EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.subspace.estimators import fit_subspace
 from sysdiag.identify.subspace.hankel import hankel_matrix, r_factor
-from sysdiag.plants.noise import simulate_discrete_ss
+from sysdiag.model.statespace import simulate_discrete_ss
 
 DRYER = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "daisy_dryer"
 SLICOT = DRYER / "slicot_reference"

@@ -18,14 +18,9 @@ from sysdiag.identify.registry import fit
 from sysdiag.model.types import Model, PolyBlock
 from sysdiag.plants.simulate import simulate as plant_simulate
 from sysdiag.signals.generate import generate
+from sysdiag.stats.whiteness import autocorrelation
 from sysdiag.validation.config import ValidateConfig
-from sysdiag.validation.residuals import (
-    Segment,
-    allowed_outside,
-    autocorrelation,
-    independence,
-    whiteness,
-)
+from sysdiag.validation.residuals import Segment, allowed_outside, independence, whiteness
 from sysdiag.validation.signals import psd_comparison, ranges
 from sysdiag.validation.validate import validate
 
@@ -120,19 +115,19 @@ def test_sampling_diagnosis_at_100_and_2_times_the_bandwidth(plant, cfg):
     # -3 dB bandwidth of the continuous plants: 1/(2 pi tau) and, at zeta = 0.7, about wn
     bw = 1.0 / (2 * np.pi * TAU) if plant is FIRST_ORDER else 1.0 / (2 * np.pi)
     fast = _sampled(plant, bw, 100, 3000, seed=1)
-    m_fast, _ = fit(fast, IdentifyConfig(**cfg))
+    m_fast = fit(fast, IdentifyConfig(**cfg)).model
     s_fast = validate(m_fast, [fast]).sampling
     assert s_fast["diagnosis"] == "too_fast"
     assert 1 / RATE_FACTOR < s_fast["recommended_fs_hz"] / (10 * bw) < RATE_FACTOR
     assert s_fast["max_pole_distance_from_one"] < 0.15  # crowded at z = 1
     slow = _sampled(plant, bw, 2, 600, seed=3)
-    m_slow, _ = fit(slow, IdentifyConfig(**cfg))
+    m_slow = fit(slow, IdentifyConfig(**cfg)).model
     s_slow = validate(m_slow, [slow]).sampling
     assert s_slow["diagnosis"] == "too_slow"
     assert s_slow["ratio"] < 4
     assert 1 / RATE_FACTOR < s_slow["recommended_fs_hz"] / (10 * bw) < RATE_FACTOR
     good = _sampled(plant, bw, 10, 1000, seed=5)
-    m_good, _ = fit(good, IdentifyConfig(**cfg))
+    m_good = fit(good, IdentifyConfig(**cfg)).model
     assert validate(m_good, [good]).sampling["diagnosis"] == "adequate"
 
 
@@ -158,7 +153,7 @@ def _closed_loop(n, gain, seed):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_5_percent_feedback_path_shows_at_negative_lags(seed):
     data = _closed_loop(10_000, FEEDBACK_GAIN, seed)
-    model, _ = fit(data, IdentifyConfig(structure="arx", na=1, nb=1, nk=1))
+    model = fit(data, IdentifyConfig(structure="arx", na=1, nb=1, nk=1)).model
     rep = validate(model, [data])
     ind = rep.tests["independence"]
     assert rep.tests["whiteness"].passed and ind.passed  # the model itself is right
@@ -171,7 +166,7 @@ def test_a_5_percent_feedback_path_shows_at_negative_lags(seed):
 
 def test_open_loop_data_raise_no_feedback_suspicion():
     data = _closed_loop(10_000, 0.0, 0)
-    model, _ = fit(data, IdentifyConfig(structure="arx", na=1, nb=1, nk=1))
+    model = fit(data, IdentifyConfig(structure="arx", na=1, nb=1, nk=1)).model
     rep = validate(model, [data])
     assert not rep.tests["independence"].details["feedback_suspected"]
 
@@ -226,7 +221,7 @@ def test_unstable_model_and_insignificant_parameters_are_reported():
     rep = validate(model, [_trms_data(4)])
     assert not rep.tests["stability"].passed
     data = IOData(*_arx1(5), 1.0)
-    m, _ = fit(data, IdentifyConfig(structure="arx", na=3, nb=1, nk=1))
+    m = fit(data, IdentifyConfig(structure="arx", na=3, nb=1, nk=1)).model
     sig = validate(m, [data]).tests["parameter_significance"]
     assert {p["name"] for p in sig.details["insignificant"]} & {"a2", "a3"}
 
@@ -264,7 +259,7 @@ def dryer():
 
 def _dryer_report(dryer, **cfg):
     est, val = dryer
-    model, _ = fit(est, IdentifyConfig(**cfg))
+    model = fit(est, IdentifyConfig(**cfg)).model
     return validate(model, [val], estimation_data=est, names=["samples 501-1000"])
 
 
@@ -295,7 +290,7 @@ def test_mimo_model_leaves_out_a_pair_that_hardly_moves_its_output(tmp_path):
     y = np.column_stack([y1, y2]) + 0.1 * rng.standard_normal((2000, 2))
     data = IOData(u, y, 0.01)
     cfg = IdentifyConfig(structure="oe", nb=[1, 2], nf=[1, 1], nk=[1, 1])
-    model, _ = fit(data.select(0, 1000), cfg)
+    model = fit(data.select(0, 1000), cfg).model
     rep = validate(model, [data.select(1000, 2000)], estimation_data=data.select(0, 1000))
     assert rep.verdict == "pass"
     pairs = rep.sampling["pairs"]

@@ -13,9 +13,9 @@ from sysdiag.acquire.serial_stream import SerialConfig
 from sysdiag.config.base import StrictModel
 from sysdiag.config.messages import did_you_mean
 from sysdiag.errors import ConfigError
+from sysdiag.plants.config import PlantConfig
 from sysdiag.plants.faults import FaultConfig
 from sysdiag.plants.noise import NoiseConfig
-from sysdiag.plants.simulate import PlantConfig
 from sysdiag.signals.config import SignalConfig
 
 

@@ -1,14 +1,31 @@
-"""Atomic output: write to a temporary file in the target folder, rename on success."""
+"""Output files: where they may go, and writing them atomically, one or all together.
+
+* :func:`check_output_path`, :func:`check_output_file` (the path and its suffix) and
+  :func:`check_plot_folder` refuse an output before anything is computed;
+* :func:`atomic_output` writes to a temporary file in the target folder and renames it on
+  success; :func:`write_all` does so for several files that appear together or not at all.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 from sysdiag.errors import OutputPathError
+
+#: File suffixes of the artifacts (lower case).
+JSON_SUFFIXES = (".json",)
+CSV_SUFFIXES = (".csv",)
+HDF5_SUFFIXES = (".h5", ".hdf5")
+DATASET_SUFFIXES = HDF5_SUFFIXES + CSV_SUFFIXES
+MAT_SUFFIXES = (".mat",)
+
+#: Writes one output to the temporary path it is given.
+Writer = Callable[[Path], None]
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
@@ -37,6 +54,35 @@ def check_output_path(path: str | os.PathLike) -> Path:
         )
     if p.is_dir():
         raise OutputPathError(f"{p}: is a folder, expected a file name")
+    return p
+
+
+def check_output_file(path: str | os.PathLike, suffixes: Sequence[str], what: str) -> Path:
+    """:func:`check_output_path`, and refuse a file name without one of ``suffixes``.
+
+    Parameters
+    ----------
+    path : path-like
+        The output file the user asked for.
+    suffixes : sequence of str
+        Accepted suffixes, lower case with the dot (e.g. :data:`JSON_SUFFIXES`); the check
+        ignores case.
+    what : str
+        What is written, for the message: ``"a params artifact"`` gives
+        ``"out.txt: a params artifact is written as .json"``.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OutputPathError
+        The folder does not exist, the path is a folder, or the suffix is not accepted.
+    """
+    p = check_output_path(path)
+    if p.suffix.lower() not in suffixes:
+        raise OutputPathError(f"{p}: {what} is written as {' or '.join(suffixes)}")
     return p
 
 
@@ -94,9 +140,55 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
+def text_writer(text: str) -> Writer:
+    """A :data:`Writer` of ``text`` (UTF-8, ``\\n`` line ends), for :func:`write_all`."""
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+
+    return write
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (UTF-8, ``\\n`` line ends)."""
     with atomic_output(path) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
+        text_writer(text)(tmp)
     return Path(path)
+
+
+def write_all(
+    outputs: Sequence[tuple[str | os.PathLike, Writer]], folder: str | os.PathLike | None = None
+) -> None:
+    """Write several files so that all of them appear or none does.
+
+    Each output is written to its temporary file (:func:`atomic_output`) in the order given;
+    only when every one has been written are they renamed onto their names, the last given
+    first. A failure removes every temporary file.
+
+    Parameters
+    ----------
+    outputs : sequence of (path-like, Writer)
+        Final path and the function that writes it to a temporary path (:func:`text_writer`
+        for text, a plot's renderer for an image).
+    folder : path-like, optional
+        A folder the outputs go into, created here when it does not exist (its parent must)
+        and removed again when the writing fails.
+
+    Raises
+    ------
+    Exception
+        Whatever a writer or the file system raised; no output is left behind.
+    """
+    new_folder = None
+    if folder is not None and outputs and not Path(folder).exists():
+        new_folder = Path(folder)
+        new_folder.mkdir()
+    try:
+        with contextlib.ExitStack() as stack:
+            for path, write in outputs:
+                write(stack.enter_context(atomic_output(path)))
+    except BaseException:
+        if new_folder is not None:
+            shutil.rmtree(new_folder, ignore_errors=True)
+        raise

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysdiag.artifacts.atomic import atomic_output
+from sysdiag.artifacts.atomic import CSV_SUFFIXES, HDF5_SUFFIXES, atomic_output
 from sysdiag.artifacts.envelope import check_envelope
 from sysdiag.artifacts.jsonio import dumps_compact
 from sysdiag.data import Channel, IOData
@@ -27,8 +27,6 @@ from sysdiag.errors import InputDataError, OutputPathError
 
 CHUNK_SAMPLES = 65536
 CSV_MAGIC = "# sysdiag-dataset"
-HDF5_SUFFIXES = (".h5", ".hdf5")
-CSV_SUFFIXES = (".csv",)
 
 
 def dataset_format(path: str | os.PathLike) -> str:

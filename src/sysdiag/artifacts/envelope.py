@@ -25,7 +25,7 @@ def sha256_file(path: str | os.PathLike, block: int = 1 << 20) -> str:
 
 def make_envelope(
     kind: str,
-    inputs: list[str | os.PathLike] | None = None,
+    inputs: list[str | os.PathLike | None] | None = None,
     config: dict | None = None,
     seed: int | None = None,
 ) -> dict[str, Any]:
@@ -35,8 +35,9 @@ def make_envelope(
     ----------
     kind : str
         One of ``KINDS``.
-    inputs : list of path-like, optional
-        Files the artifact was computed from; each is recorded with its sha256.
+    inputs : list of path-like or None, optional
+        Files the artifact was computed from, in order; each is recorded with its sha256. A
+        ``None`` entry (an optional file that was not given, e.g. no config) is skipped.
     config : dict, optional
         The resolved config section used.
     seed : int, optional
@@ -52,6 +53,8 @@ def make_envelope(
         raise ValueError(f"unknown artifact kind {kind!r}")
     files = []
     for p in inputs or []:
+        if p is None:
+            continue
         p = Path(p)
         digest = sha256_file(p) if p.is_file() else None
         files.append({"path": p.as_posix(), "sha256": digest})

@@ -30,11 +30,17 @@ from pathlib import Path
 
 import numpy as np
 
-from sysdiag.artifacts.atomic import atomic_output
+from sysdiag.artifacts.atomic import (
+    CSV_SUFFIXES,
+    HDF5_SUFFIXES,
+    check_output_file,
+    write_text_atomic,
+)
 from sysdiag.artifacts.envelope import check_envelope
 from sysdiag.artifacts.jsonio import dumps_compact
-from sysdiag.errors import InputDataError, OutputPathError
-from sysdiag.frequency import PAIR_QUANTITIES, FrequencyResponse, frf_column_name, frf_columns
+from sysdiag.errors import InputDataError
+from sysdiag.frequency.report import PAIR_QUANTITIES, frf_column_name, frf_columns, pair_columns
+from sysdiag.frequency.response import FrequencyResponse
 
 CSV_MAGIC = "# sysdiag-frf"
 #: 14 significant digits: a relative round-trip error below 1e-13, and no digits deep enough to
@@ -49,28 +55,13 @@ _BAND_ARRAYS = ("mag_db_low", "mag_db_high", "phase_deg_low", "phase_deg_high")
 
 
 def frf_table(fr: FrequencyResponse) -> dict[str, np.ndarray]:
-    """All columns of the frf CSV, in order (see the module docstring).
-
-    Parameters
-    ----------
-    fr : FrequencyResponse
-
-    Returns
-    -------
-    dict of str to ndarray, each of shape (n,)
-    """
+    """All columns of the frf CSV (each of shape (n,)), in order: those of
+    :func:`sysdiag.frequency.frf_columns`, the band details per pair and, with several inputs,
+    the multiple coherence per output (see the module docstring)."""
     cols = frf_columns(fr)
+    extra = {"std_mag": fr.std_mag, "std_phase_deg": fr.std_phase, "band_valid": fr.band_valid}
+    cols.update(pair_columns(fr, {q: extra[q] for q in EXTRA_PAIR_QUANTITIES}))
     nan = np.full(fr.freq_hz.shape, np.nan)
-    for i, out in enumerate(fr.outputs):
-        for j, inp in enumerate(fr.inputs):
-            pair = f"{out}/{inp}"
-            values = {
-                "std_mag": nan if fr.std_mag is None else fr.std_mag[:, i, j],
-                "std_phase_deg": nan if fr.std_phase is None else fr.std_phase[:, i, j],
-                "band_valid": nan if fr.band_valid is None else fr.band_valid[:, i, j],
-            }
-            for q in EXTRA_PAIR_QUANTITIES:
-                cols[frf_column_name(q, pair)] = np.asarray(values[q], dtype=float)
     if fr.n_inputs > 1:
         for i, out in enumerate(fr.outputs):
             mult = nan if fr.multiple_coherence is None else fr.multiple_coherence[:, i]
@@ -133,13 +124,13 @@ def write_frf(
     OutputPathError
         The path does not end in ``.csv`` or its folder does not exist.
     """
-    if Path(path).suffix.lower() != ".csv":
-        raise OutputPathError(f"{path}: a frequency response is written as .csv")
-    text = format_frf_csv(fr, envelope, role, companion)
-    with atomic_output(path) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-    return Path(path)
+    check_frf_path(path)
+    return write_text_atomic(path, format_frf_csv(fr, envelope, role, companion))
+
+
+def check_frf_path(path: str | os.PathLike) -> Path:
+    """Refuse a frf output whose folder does not exist or that does not end in ``.csv``."""
+    return check_output_file(path, CSV_SUFFIXES, "a frequency response")
 
 
 def read_frf(path: str | os.PathLike) -> tuple[FrequencyResponse, dict]:
@@ -209,7 +200,7 @@ def _wrong_kind(p: Path, first: str, fh) -> InputDataError:
             kind = json.loads(first + fh.read(1 << 22))["envelope"]["kind"]
         except (ValueError, KeyError, TypeError):
             kind = None
-    elif p.suffix.lower() in (".h5", ".hdf5"):
+    elif p.suffix.lower() in HDF5_SUFFIXES:
         kind = "dataset"
     what = f"is a {kind} artifact" if kind else "is not a sysdiag frf artifact"
     return InputDataError(

@@ -6,7 +6,12 @@ import json
 import os
 from pathlib import Path
 
-from sysdiag.artifacts.atomic import write_text_atomic
+from sysdiag.artifacts.atomic import (
+    DATASET_SUFFIXES,
+    JSON_SUFFIXES,
+    check_output_file,
+    write_text_atomic,
+)
 from sysdiag.artifacts.envelope import check_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.errors import InputDataError
@@ -15,10 +20,7 @@ from sysdiag.model.types import Model
 
 def write_model(path: str | os.PathLike, model: Model, envelope: dict) -> Path:
     """Write ``model`` as deterministic JSON (sorted keys, fixed floats), atomically."""
-    if Path(path).suffix.lower() != ".json":
-        from sysdiag.errors import OutputPathError
-
-        raise OutputPathError(f"{path}: a model is written as .json")
+    check_output_file(path, JSON_SUFFIXES, "a model")
     payload = {"envelope": envelope, **model.to_dict()}
     return write_text_atomic(path, dumps(payload))
 
@@ -28,7 +30,7 @@ def read_artifact_json(path: str | os.PathLike, kind: str) -> dict:
     p = Path(path)
     if not p.is_file():
         raise InputDataError(f"{p}: no such file")
-    if p.suffix.lower() in (".h5", ".hdf5", ".csv"):
+    if p.suffix.lower() in DATASET_SUFFIXES:
         raise InputDataError(
             f"{p}: is a dataset file, expected a {kind} (.json)",
             hint=f"a {kind} artifact comes from its own sysdiag command",

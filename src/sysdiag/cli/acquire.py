@@ -4,17 +4,25 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
+from sysdiag.cli.options import (
+    Output,
+    config_options,
+    file_option,
+    flag_overrides,
+    out_option,
+    output_options,
+    schema_choice,
+)
+from sysdiag.cli.views.format import number
 
 
 @click.command("acquire")
 @config_options
 @out_option("Dataset to write (.h5/.hdf5 or .csv).")
 @click.option("--experiment", "-e", help="Use the named entry of acquire.experiments.")
-@click.option(
+@file_option(
     "--from",
     "from_path",
-    type=click.Path(dir_okay=False),
     help="Import a recording (CSV or headerless text, HDF5, MAT, TDMS, LVM, NPY).",
 )
 @click.option(
@@ -36,7 +44,7 @@ from sysdiag.cli.options import Output, config_options, out_option, output_optio
 @click.option(
     "--format",
     "file_format",
-    type=click.Choice(["auto", "csv", "hdf5", "mat", "tdms", "lvm", "npy"]),
+    type=schema_choice("acquire.import.format"),
     help="Format of the imported file (default: from its suffix).",
 )
 @click.option(
@@ -96,10 +104,7 @@ def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_va
     cfg = load_config(config_path, [*first, *overrides, *rest])
     with out.progress("acquire", None) as bar:
         result = run_acquire(cfg, out_path, experiment, config_path, progress=bar.update)
-    if out.json:
-        out.result_json(result.to_dict())
-        return
-    out.table(_summary_table(result))
+    out.result(result.to_dict(), lambda: [_summary_table(result)])
 
 
 def _flag_overrides(
@@ -122,60 +127,49 @@ def _flag_overrides(
     decimate,
     resample_ts,
 ) -> list[str]:
-    """Turn explicit flags into ``--set`` items, applied after the config and its overrides."""
-    import json
+    """Turn explicit flags into ``--set`` items, applied after the config and its overrides.
 
-    sets: list[str] = []
-
-    def put(key, value):
-        sets.append(f"{key}={json.dumps(value)}")
-
-    if from_path:
-        put("acquire.source", "import")
-        put("acquire.import.path", from_path)
-        if input_cols:
-            put("acquire.import.inputs", list(input_cols))
-        if output_cols:
-            put("acquire.import.outputs", list(output_cols))
-        if time_col:
-            put("acquire.import.time", time_col)
-        if ts is not None:
-            put("acquire.import.ts", ts)
-        if file_format:
-            put("acquire.import.format", file_format)
-    elif input_cols or output_cols or time_col or file_format:
+    A flag given as 0 or an empty name counts as not given. The last source flag wins
+    (``--signal`` over ``--serial`` over ``--from``).
+    """
+    if not from_path and (input_cols or output_cols or time_col or file_format):
         from sysdiag.errors import UsageError
 
         raise UsageError("--input/--output/--time/--format name columns of a file given by --from")
-    elif ts is not None:
-        put("system.ts", ts)
+    flags: dict[str, object] = {}
+    if from_path:
+        flags |= {
+            "acquire.source": "import",
+            "acquire.import.path": from_path,
+            "acquire.import.inputs": list(input_cols) or None,
+            "acquire.import.outputs": list(output_cols) or None,
+            "acquire.import.time": time_col or None,
+            "acquire.import.ts": ts,
+            "acquire.import.format": file_format or None,
+        }
+    else:
+        flags["system.ts"] = ts
     if serial_port:
-        put("acquire.source", "serial")
-        put("acquire.serial.port", serial_port)
-        if baud:
-            put("acquire.serial.baudrate", baud)
-        if samples:
-            put("acquire.serial.samples", samples)
-        if duration:
-            put("acquire.serial.duration", duration)
+        flags |= {
+            "acquire.source": "serial",
+            "acquire.serial.port": serial_port,
+            "acquire.serial.baudrate": baud or None,
+            "acquire.serial.samples": samples or None,
+            "acquire.serial.duration": duration or None,
+        }
     if signal_type:
-        put("acquire.source", "signal")
-        put("acquire.excitation", [{"type": signal_type}])
-    if duration is not None and not serial_port:
-        put("acquire.duration", duration)
-    if seed is not None:
-        put("acquire.seed", seed)
-    if interpolate_nan:
-        put("acquire.checks.nan", "interpolate")
-    if resample_ts:
-        put("acquire.checks.nonuniform", "resample")
-        put("acquire.repair.resample_ts", resample_ts)
-    for flag, key in ((remove_mean, "remove_mean"), (detrend, "detrend")):
-        if flag:
-            put(f"acquire.repair.{key}", True)
-    if decimate:
-        put("acquire.repair.decimate", decimate)
-    return sets
+        flags |= {"acquire.source": "signal", "acquire.excitation": [{"type": signal_type}]}
+    flags |= {
+        "acquire.duration": None if serial_port else duration,
+        "acquire.seed": seed,
+        "acquire.checks.nan": "interpolate" if interpolate_nan else None,
+        "acquire.checks.nonuniform": "resample" if resample_ts else None,
+        "acquire.repair.resample_ts": resample_ts or None,
+        "acquire.repair.remove_mean": remove_mean,
+        "acquire.repair.detrend": detrend,
+        "acquire.repair.decimate": decimate or None,
+    }
+    return flag_overrides(flags)
 
 
 def _summary_table(result):
@@ -192,13 +186,13 @@ def _summary_table(result):
         for col in ("input", "signal", "band (Hz)", "crest", "rms", "PE order"):
             table.add_column(col, justify="right" if col not in ("input", "signal") else "left")
         for ch, s in zip(result.inputs, signals, strict=False):
-            band = s.get("band_hz") or [float("nan"), float("nan")]
+            band = s.get("band_hz") or [None, None]
             table.add_row(
                 ch.column,
                 str(s.get("type", "")),
-                f"{band[0]:.4g} - {band[1]:.4g}",
-                f"{s.get('crest_factor', float('nan')):.3f}",
-                f"{s.get('rms', float('nan')):.4g}",
+                f"{number(band[0])} - {number(band[1])}",
+                number(s.get("crest_factor"), ".3f"),
+                number(s.get("rms")),
                 str(s.get("pe_order", "")),
             )
         sim = result.summary.get("simulation") or {}
@@ -211,12 +205,7 @@ def _summary_table(result):
         table.add_column("max", justify="right")
         table.add_column("rms", justify="right")
         for name, st in (quality.get("channels") or {}).items():
-            table.add_row(
-                name,
-                f"{st.get('min', float('nan')):.4g}",
-                f"{st.get('max', float('nan')):.4g}",
-                f"{st.get('rms', float('nan')):.4g}",
-            )
+            table.add_row(name, *(number(st.get(key)) for key in ("min", "max", "rms")))
         notes = [*quality.get("warnings", []), *quality.get("repairs", [])]
         if notes:
             table.caption = "; ".join(str(n) for n in notes)

@@ -2,33 +2,47 @@
 
 from __future__ import annotations
 
-import math
-
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
+from sysdiag.cli.options import (
+    DeferredChoice,
+    Output,
+    config_options,
+    file_option,
+    flag_overrides,
+    out_option,
+    output_options,
+    plot_option,
+    schema_choice,
+)
+from sysdiag.cli.views.format import number
 
-METHOD_CHOICES = ["h1", "h2", "hv", "etfe", "spa", "periodic"]
-BAND_CHOICES = ["auto", "delta", "montecarlo", "none"]
 MAX_BANDS_SHOWN = 3
+
+
+def _plot_formats() -> tuple[str, ...]:
+    from sysdiag.pipeline.bode import PLOT_FORMATS
+
+    return PLOT_FORMATS
 
 
 @click.command("bode")
 @click.argument("model", type=click.Path(dir_okay=False))
-@click.option(
+@file_option(
     "--data",
     "data_paths",
     multiple=True,
-    type=click.Path(dir_okay=False),
     help="Dataset for the non-parametric estimate (repeatable: records are averaged).",
 )
 @config_options
 @out_option("frf artifact of the model (.csv); with --data also <stem>_data.csv.")
+@plot_option("bode.png, or bode_<output>-<input>.png per channel pair of a MIMO model")
 @click.option(
-    "--plot",
-    "plot_path",
-    type=click.Path(dir_okay=False),
-    help="Bode plot (.png or .svg); one file <stem>_<output>-<input> per pair for MIMO.",
+    "--plot-format",
+    type=DeferredChoice(_plot_formats),
+    default="png",
+    show_default=True,
+    help="File format of the plots.",
 )
 @click.option("--points", type=int, help="Number of grid frequencies (bode.n_points).")
 @click.option(
@@ -36,8 +50,8 @@ MAX_BANDS_SHOWN = 3
 )
 @click.option("--fmin", type=float, help="Lowest grid frequency in Hz (bode.f_min).")
 @click.option("--fmax", type=float, help="Highest grid frequency in Hz, at most Nyquist.")
-@click.option("--band", type=click.Choice(BAND_CHOICES), help="Model band (bode.band).")
-@click.option("--method", type=click.Choice(METHOD_CHOICES), help="Estimate from --data.")
+@click.option("--band", type=schema_choice("bode.band"), help="Model band (bode.band).")
+@click.option("--method", type=schema_choice("bode.method"), help="Estimate from --data.")
 @click.option("--nperseg", type=int, help="Welch segment length in samples (h1, h2, hv).")
 @click.option("--period", type=int, help="Period in samples (periodic; bode.period_samples).")
 @click.option("--coherence-threshold", type=float, help="Coherence above which a band is coherent.")
@@ -53,7 +67,8 @@ def bode(
     config_path,
     overrides,
     out_path,
-    plot_path,
+    plot_dir,
+    plot_format,
     points,
     linear,
     fmin,
@@ -82,8 +97,9 @@ def bode(
       FRF_data.csv  with --data: the estimate on its own frequencies (Welch bins), same
                     columns with coherence and random-error band; each file names the other
                     in its 'companion' header field
-      PLOT          magnitude, phase and coherence against Hz, the model over the data with
-                    its band shaded and its modes marked; one file per pair for MIMO
+      DIR/bode.png  with --plot DIR: magnitude, phase and coherence against Hz, the model
+                    over the data with its band shaded and its modes marked; for MIMO one
+                    file bode_<output>-<input>.png per pair (.svg with --plot-format svg)
 
     The table (and --json) gives per pair the peak and its frequency (the data's within its
     coherent bands), the DC gain, the modes, the coherent band(s) where the (multiple)
@@ -92,7 +108,7 @@ def bode(
 
     \b
     $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/data.h5 -o runs/nozzle/frf.csv \\
-          --plot runs/nozzle/bode.png
+          --plot runs/nozzle
     $ sysdiag bode model.json -o frf.csv --points 2000 --fmin 1 --fmax 100 --band montecarlo
     $ sysdiag bode model.json --data run1.h5 --data run2.h5 --nperseg 1024 -o frf.csv \\
           --require-coherence --json
@@ -101,49 +117,37 @@ def bode(
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.bode import run_bode
 
-    flags = []
-    for key, value in (
-        ("n_points", points),
-        ("f_min", fmin),
-        ("f_max", fmax),
-        ("band", band),
-        ("method", method),
-        ("nperseg", nperseg),
-        ("period_samples", period),
-        ("coherence_threshold", coherence_threshold),
-    ):
-        if value is not None:
-            flags.append(f"bode.{key}={value}")
-    if linear is not None:
-        flags.append(f"bode.scale={'linear' if linear else 'log'}")
+    flags = flag_overrides(
+        {
+            "bode.n_points": points,
+            "bode.f_min": fmin,
+            "bode.f_max": fmax,
+            "bode.band": band,
+            "bode.method": method,
+            "bode.nperseg": nperseg,
+            "bode.period_samples": period,
+            "bode.coherence_threshold": coherence_threshold,
+            "bode.scale": None if linear is None else ("linear" if linear else "log"),
+        }
+    )
     cfg = load_config(config_path, [*overrides, *flags])
     result = run_bode(
         cfg,
         model,
         out_path,
         data_paths=list(data_paths),
-        plot_path=plot_path,
+        plot_dir=plot_dir,
+        plot_format=plot_format,
         require_coherence=require_coherence,
     )
-    for warning in result["warnings"]:
-        out.warn(warning)
-    if out.json:
-        out.result_json(result["summary"])
-        return
-    for table in summary_tables(result["summary"]):
-        out.table(table)
-
-
-def _num(x, spec: str = ".4g") -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    return format(float(x), spec)
+    out.warn_all(result["warnings"])
+    out.result(result["summary"], lambda: summary_tables(result["summary"]))
 
 
 def _bands_text(bands: list) -> str:
     if not bands:
         return "none"
-    shown = [f"{lo:.4g}-{hi:.4g} Hz" for lo, hi in bands[:MAX_BANDS_SHOWN]]
+    shown = [f"{number(lo)}-{number(hi)} Hz" for lo, hi in bands[:MAX_BANDS_SHOWN]]
     more = f" (+{len(bands) - MAX_BANDS_SHOWN} more)" if len(bands) > MAX_BANDS_SHOWN else ""
     return ", ".join(shown) + more
 
@@ -170,10 +174,12 @@ def summary_tables(summary: dict) -> list:
         table.add_column("model")
         if d is not None:
             table.add_column(f"data ({d['method']})")
-        modes = ", ".join(f"{x['fn_hz']:.4g} Hz (zeta {x['zeta']:.3g})" for x in m["modes"])
+        modes = ", ".join(
+            f"{number(x['fn_hz'])} Hz (zeta {number(x['zeta'], '.3g')})" for x in m["modes"]
+        )
         rows = [
             ("peak", _peak(m), _peak(d)),
-            ("DC gain", f"{_num(m['dc_gain'])} ({_num(m['dc_gain_db'], '.1f')} dB)", "-"),
+            ("DC gain", f"{number(m['dc_gain'])} ({number(m['dc_gain_db'], '.1f')} dB)", "-"),
             ("modes", modes or "none", "-"),
             (
                 f"coherent band (> {summary['coherence_threshold']:g})",
@@ -183,7 +189,7 @@ def summary_tables(summary: dict) -> list:
             ("band", _band_text(m["band_method"], m["confidence"]), _band(d)),
         ]
         if d is not None and d.get("resolution_hz"):
-            rows.append(("resolution", "-", f"{d['resolution_hz']:.4g} Hz"))
+            rows.append(("resolution", "-", f"{number(d['resolution_hz'])} Hz"))
         for row in rows:
             if d is not None:
                 table.add_row(*row)
@@ -196,7 +202,7 @@ def summary_tables(summary: dict) -> list:
 def _peak(part: dict | None) -> str:
     if part is None:
         return "-"
-    return f"{_num(part['peak_db'], '.2f')} dB at {_num(part['peak_hz'])} Hz"
+    return f"{number(part['peak_db'], '.2f')} dB at {number(part['peak_hz'])} Hz"
 
 
 def _band(part: dict | None) -> str:

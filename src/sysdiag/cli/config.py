@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, output_options
+from sysdiag.cli.options import Output, output_options, set_option
 
 
 @click.group("config")
@@ -19,7 +19,7 @@ def config():
 
 @config.command("check")
 @click.argument("path", type=click.Path(dir_okay=False))
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Apply an override.")
+@set_option
 @output_options
 def check(path, overrides, out: Output):
     """Validate a config file; exit 2 with the dotted key and a hint when it is wrong.

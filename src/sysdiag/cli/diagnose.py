@@ -4,26 +4,29 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
+from sysdiag.cli.options import (
+    Output,
+    config_options,
+    file_option,
+    flag_overrides,
+    out_option,
+    output_options,
+    plot_option,
+)
+from sysdiag.cli.views.format import number
 
 
 @click.command("diagnose")
 @click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option(
+@file_option(
     "--baseline",
     "baseline_path",
     required=True,
-    type=click.Path(dir_okay=False),
     help="Healthy baseline model artifact (.json, with parameter covariance).",
 )
 @config_options
 @out_option("Diagnosis artifact (.json); with --calibrate the calibrated model (.json).")
-@click.option(
-    "--plot",
-    "plot_dir",
-    type=click.Path(file_okay=False),
-    help="Folder for the plots: residuals, CUSUM/GLR, online trajectory (one set a dataset).",
-)
+@plot_option("residuals, CUSUM/GLR, online trajectory (one set a dataset)")
 @click.option(
     "--calibrate",
     is_flag=True,
@@ -71,11 +74,9 @@ def diagnose(
     from sysdiag.errors import VerdictFailure
     from sysdiag.pipeline.diagnose import run_diagnose
 
-    flags = []
-    if online:
-        flags.append("diagnose.online.enabled=true")
-    if false_alarm_rate is not None:
-        flags.append(f"diagnose.false_alarm_rate={false_alarm_rate}")
+    flags = flag_overrides(
+        {"diagnose.online.enabled": online, "diagnose.false_alarm_rate": false_alarm_rate}
+    )
     cfg = load_config(config_path, [*overrides, *flags])
     with out.progress("diagnose", len(data)) as bar:
         result = run_diagnose(
@@ -94,16 +95,10 @@ def diagnose(
         else:
             out.warn(warning)
     if calibrate:
-        if out.json:
-            out.result_json(result["summary"])
-        else:
-            out.table(_calibration_table(result["calibration"], out_path))
+        out.result(result["summary"], lambda: [_calibration_table(result["calibration"], out_path)])
         return
     diag = result["diagnosis"]
-    if out.json:
-        out.result_json(result["summary"])
-    else:
-        out.table(_diagnosis_table(diag))
+    out.result(result["summary"], lambda: [_diagnosis_table(diag)])
     if diag.verdict == "fault":
         bad = [d for d in diag.datasets if d.verdict == "fault"]
         first = bad[0].faults[0].label() if bad[0].faults else "fault"
@@ -130,7 +125,7 @@ def _diagnosis_table(diag):
             d.verdict,
             faults,
             ", ".join(d.alarms()) or "-",
-            "-" if alarm is None else f"{alarm:.3f} s",
+            "-" if alarm is None else f"{number(alarm, '.3f')} s",
         )
     return table
 
@@ -142,10 +137,11 @@ def _calibration_table(block, out_path):
     for col in ("detector", "mean statistic", "null mean", "threshold factor"):
         table.add_column(col)
     for name, d in block["detectors"].items():
-        table.add_row(name, f"{d['mean_statistic']:.4g}", f"{d['null_mean']:.4g}",
-                      f"{d['inflation']:.3g}")  # fmt: skip
+        table.add_row(
+            name, number(d["mean_statistic"]), number(d["null_mean"]), number(d["inflation"], ".3g")
+        )
     var = block.get("variance")
     if var:
-        spread = ", ".join(f"{s:.3g}" for s in var["log_ratio_std"])
+        spread = number(list(var["log_ratio_std"]), ".3g")
         table.add_row("variance", "log-ratio spread", spread, "calibrated")
     return table

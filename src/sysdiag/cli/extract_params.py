@@ -4,39 +4,41 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
+from sysdiag.cli.options import (
+    Output,
+    config_options,
+    flag_overrides,
+    out_option,
+    output_options,
+    plot_option,
+    schema_choice,
+)
+from sysdiag.cli.views.format import number
+from sysdiag.params.truth import as_complex, match_mode, nearest, percent_error, truth_channel
 
-TEMPLATE_CHOICES = ["sdof", "rigid_stage", "linear", "modal", "lscf"]
-QUANTITY_CHOICES = ["displacement", "velocity", "acceleration"]
-METHOD_CHOICES = ["model", "frf-reading", "both"]
 #: Rows of the SDOF table, in order.
 SDOF_ROWS = ("m", "k", "c", "fn_hz", "zeta")
-#: An estimated mode is compared with the truth mode nearest in frequency within this fraction.
-TRUTH_MATCH = 0.2
 
 
 @click.command("extract-params")
 @click.argument("source", metavar="MODEL|FRF|DATA", type=click.Path(dir_okay=False))
 @config_options
 @out_option("Params artifact to write (.json).")
-@click.option("--template", type=click.Choice(TEMPLATE_CHOICES), help="What to extract.")
+@click.option("--template", type=schema_choice("extract_params.template"), help="What to extract.")
 @click.option(
-    "--quantity", type=click.Choice(QUANTITY_CHOICES), help="What the output measures (sdof)."
+    "--quantity",
+    type=schema_choice("extract_params.quantity"),
+    help="What the output measures (sdof).",
 )
 @click.option(
     "--method",
-    type=click.Choice(METHOD_CHOICES),
+    type=schema_choice("extract_params.method"),
     help="SDOF from a model: pole/gain map, the paper's FRF reading, or both side by side.",
 )
 @click.option(
     "--band", nargs=2, type=float, metavar="LOW HIGH", help="Frequency band of a frf in Hz."
 )
-@click.option(
-    "--plot",
-    "plot_dir",
-    type=click.Path(file_okay=False),
-    help="Folder for the PNGs: pole-zero map (model), stabilization chart (lscf).",
-)
+@plot_option("PNGs of the pole-zero map (model), stabilization chart (lscf)")
 @output_options
 def extract_params(
     source,
@@ -78,37 +80,31 @@ def extract_params(
     quantity that contradicts it; 3 when no oscillatory mode, coherent band or stable pole
     is found.
     """
-    import json
-
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.extract_params import run_extract_params
 
-    flags = []
-    for key, value in (("template", template), ("quantity", quantity), ("method", method)):
-        if value:
-            flags.append(f"extract_params.{key}={value}")
-    if band:
-        flags.append(f"extract_params.band_hz={json.dumps(list(band))}")
+    flags = flag_overrides(
+        {
+            "extract_params.template": template,
+            "extract_params.quantity": quantity,
+            "extract_params.method": method,
+            "extract_params.band_hz": list(band) if band else None,
+        }
+    )
     cfg = load_config(config_path, [*overrides, *flags])
     result = run_extract_params(cfg, source, out_path, config_path=config_path, plot_dir=plot_dir)
-    for warning in result["warnings"]:
-        out.warn(warning)
+    out.warn_all(result["warnings"])
     for path in result["plots"]:
         out.log(f"wrote {path}", level=1)
-    if out.json:
-        out.result_json(result["payload"])
-        return
-    for table in params_tables(result["payload"]):
-        out.table(table)
+    out.result(result["payload"], lambda: params_tables(result["payload"]))
 
 
 # --- tables -------------------------------------------------------------------------------------
 
 
 def _fmt(x, spec: str = ".5g") -> str:
-    if x is None:
-        return "-"
-    return format(float(x), spec)
+    """A cell of the params tables: five significant digits unless told otherwise."""
+    return number(x, spec)
 
 
 def _ci(p: dict | None) -> str:
@@ -217,22 +213,12 @@ def _generic_table(payload: dict):
     return table
 
 
-def _nearest(items: list[dict], key: str, target: complex):
-    if not items:
-        return None
-    return min(items, key=lambda it: abs(_as_complex(it[key]) - target))
-
-
-def _as_complex(v) -> complex:
-    return complex(v) if isinstance(v, (int, float)) else complex(*v)
-
-
 def _vs(est, truth) -> str:
     """``truth (error %)``."""
     if truth is None:
         return "-"
-    pct = "" if not truth or est is None else f" ({100 * (est - truth) / truth:+.2f} %)"
-    return f"{_fmt(truth)}{pct}"
+    pct = percent_error(est, truth)
+    return _fmt(truth) + ("" if pct is None else f" ({pct:+.2f} %)")
 
 
 def _lscf_table(payload: dict):
@@ -240,7 +226,7 @@ def _lscf_table(payload: dict):
     table = _table(_title(payload))
     for col in ("mode", "fn [Hz]", "zeta", "orders"):
         table.add_column(col, justify="left" if col == "mode" else "right", no_wrap=True)
-    truth_modes = _truth_channel(payload).get("modes", [])
+    truth_modes = truth_channel(payload.get("truth")).get("modes", [])
     if truth_modes:
         table.add_column("truth (error)", justify="right", no_wrap=True)
     for k, m in enumerate(lscf["selected"], 1):
@@ -252,7 +238,7 @@ def _lscf_table(payload: dict):
             str(m["n_orders"]),
         ]
         if truth_modes:
-            t = _match_mode(truth_modes, m["freq_hz"])
+            t = match_mode(truth_modes, m["freq_hz"])
             cells.append(
                 "-"
                 if t is None
@@ -267,22 +253,6 @@ def _lscf_table(payload: dict):
     return table
 
 
-def _match_mode(modes: list[dict], freq_hz: float) -> dict | None:
-    """The truth mode nearest in frequency, if within ``TRUTH_MATCH`` of it."""
-    t = min(modes, key=lambda tm: abs(tm["freq_hz"] - freq_hz))
-    return t if abs(t["freq_hz"] - freq_hz) <= TRUTH_MATCH * t["freq_hz"] else None
-
-
-def _truth_channel(payload: dict, pair: str | None = None) -> dict:
-    modal = (payload.get("truth") or {}).get("modal")
-    if not modal or not modal.get("channels"):
-        return {}
-    chans = modal["channels"]
-    if pair in chans:
-        return chans[pair]
-    return next(iter(chans.values())) if len(chans) == 1 else {}
-
-
 def _pm(value, std) -> str:
     return _fmt(value) + ("" if std is None else f"\n+/-{_fmt(std, '.2g')}")
 
@@ -292,7 +262,7 @@ def _modal_tables(payload: dict) -> list:
     tables = []
     modal = payload["modal"]
     for pair, ch in modal["channels"].items():
-        truth = _truth_channel(payload, pair)
+        truth = truth_channel(payload.get("truth"), pair)
         table = _table(f"modal analysis {pair} ({modal['structure']}, ts {modal['ts']:g} s)")
         flagged = any(m["flags"] for m in ch["modes"]) or any(p["flags"] for p in ch["real_poles"])
         for col in ("pole", "z", "fn Hz | tau s", "zeta"):
@@ -309,7 +279,7 @@ def _modal_tables(payload: dict) -> list:
                 _pm(m["damping_ratio"], m.get("damping_std")),
             ]
             if truth:
-                t = _nearest(truth.get("modes", []), "pole_z", _as_complex(m["pole_z"]))
+                t = nearest(truth.get("modes", []), "pole_z", as_complex(m["pole_z"]))
                 cells.append(
                     "-"
                     if t is None
@@ -320,7 +290,7 @@ def _modal_tables(payload: dict) -> list:
         for k, p in enumerate(ch["real_poles"], 1):
             cells = [f"{p['kind']} {k}", _z(p["pole_z"]), _fmt(p["tau_s"]), ""]
             if truth:
-                t = _nearest(truth.get("real_poles", []), "pole_z", complex(p["pole_z"]))
+                t = nearest(truth.get("real_poles", []), "pole_z", complex(p["pole_z"]))
                 cells.append("-" if t is None else _vs(p["tau_s"], t["tau_s"]))
             table.add_row(*cells, *(["; ".join(p["flags"])] if flagged else []))
         cells = ["delay", f"{ch['delay_samples']} sample(s)", _fmt(ch["delay_s"]), ""]
@@ -348,7 +318,7 @@ def _zeros_table(pair: str, ch: dict, truth: dict):
     for k, z in enumerate(ch["zeros"], 1):
         cells = [f"zero {k}", _z(z["zero_z"]), _fmt(z["magnitude"])]
         if truth:
-            t = _nearest(truth.get("zeros", []), "zero_z", _as_complex(z["zero_z"]))
+            t = nearest(truth.get("zeros", []), "zero_z", as_complex(z["zero_z"]))
             cells.append("-" if t is None else _z(t["zero_z"]))
         table.add_row(*cells, "; ".join(z["flags"]) or "minimum phase")
     return table

@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
-
-STRUCTURE_CHOICES = ["arx", "armax", "oe", "bj", "poly", "iv", "n4sid", "moesp", "rls"]
+from sysdiag.cli.options import (
+    Output,
+    config_options,
+    file_option,
+    flag_overrides,
+    out_option,
+    output_options,
+    schema_choice,
+)
 
 
 def _orders(flag: str, value: str | None):
@@ -29,7 +35,7 @@ def _orders(flag: str, value: str | None):
 @click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @config_options
 @out_option("Model artifact to write (.json).")
-@click.option("--structure", type=click.Choice(STRUCTURE_CHOICES), help="Model structure.")
+@click.option("--structure", type=schema_choice("identify.structure"), help="Model structure.")
 @click.option("--na", help="Order of A.")
 @click.option("--nb", help="Order of B (one integer, or a comma list per input).")
 @click.option("--nc", help="Order of C.")
@@ -44,16 +50,14 @@ def _orders(flag: str, value: str | None):
     is_flag=True,
     help="Estimate each input's delay from the impulse response and use it as nk.",
 )
-@click.option(
+@file_option(
     "--export",
     "export_path",
-    type=click.Path(dir_okay=False),
     help="Also export the model for MATLAB (.mat: num/den and A,B,C,D).",
 )
-@click.option(
+@file_option(
     "--trajectory",
     "trajectory_path",
-    type=click.Path(dir_okay=False),
     help="Recursive estimation: write the parameter trajectory dataset (.h5/.csv).",
 )
 @click.option(
@@ -98,20 +102,17 @@ def identify(
     $ sysdiag identify data.h5 --grid --set identify.grid.na=[1,6] --set identify.grid.nb=[1,6] \\
           -o best.json
     """
-    import json
-
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.identify import run_identify
 
-    flags = []
-    if structure:
-        flags.append(f"identify.structure={structure}")
-    for key, value in (("na", na), ("nb", nb), ("nc", nc), ("nd", nd), ("nf", nf), ("nk", nk)):
-        parsed = _orders(key, value)
-        if parsed is not None:
-            flags.append(f"identify.{key}={json.dumps(parsed)}")
-    if order is not None:
-        flags.append(f"identify.order={order}")
+    orders = {"na": na, "nb": nb, "nc": nc, "nd": nd, "nf": nf, "nk": nk}
+    flags = flag_overrides(
+        {
+            "identify.structure": structure,
+            **{f"identify.{key}": _orders(key, value) for key, value in orders.items()},
+            "identify.order": order,
+        }
+    )
     cfg = load_config(config_path, [*overrides, *flags])
     with out.progress("identify", None) as bar:
         result = run_identify(
@@ -126,12 +127,11 @@ def identify(
             estimate_delays=estimate_delays,
             progress=bar.update,
         )
-    for warning in result["warnings"]:
-        out.warn(warning)
-    if out.json:
-        out.result_json(result["summary"])
-        return
-    from sysdiag.cli.views.identify import model_tables
+    out.warn_all(result["warnings"])
+    out.result(result["summary"], lambda: _tables(result))
 
-    for table in model_tables(result):
-        out.table(table)
+
+def _tables(result: dict) -> list:
+    from sysdiag.cli.views.identify import model_tables  # rich, only for a person
+
+    return model_tables(result)

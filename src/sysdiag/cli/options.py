@@ -1,9 +1,17 @@
-"""Options shared by commands, and the output helpers (stdout for results, stderr for logs)."""
+"""Options shared by commands, and the output helpers (stdout for results, stderr for logs).
+
+Flags are config settings under another name: :func:`flag_overrides` turns them into the
+``section.key=value`` items that ``--set`` takes, applied after it; the values a choice flag
+allows come from the config schema (:func:`schema_choice`), never from a copied list; a flag
+naming a folder of plots is :func:`plot_option`, the same for every command.
+"""
 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+import types
+import typing
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import click
@@ -26,11 +34,25 @@ class Output:
         if self.verbosity >= 0:
             click.echo(f"warning: {message}", err=True)
 
+    def warn_all(self, warnings: Iterable[str]) -> None:
+        """Each of a result's warnings on stderr (see :meth:`warn`)."""
+        for message in warnings:
+            self.warn(message)
+
     def result_json(self, payload) -> None:
         """Print a result as deterministic JSON on stdout."""
         from sysdiag.artifacts.jsonio import dumps
 
         click.echo(dumps(payload), nl=False)
+
+    def result(self, payload, tables: Callable[[], Iterable]) -> None:
+        """Print a command's result: ``payload`` as JSON with ``--json``, else the rich tables
+        that ``tables()`` builds (only called when they are printed as tables)."""
+        if self.json:
+            self.result_json(payload)
+            return
+        for table in tables():
+            self.table(table)
 
     def table(self, renderable) -> None:
         """Print a rich renderable on stdout (unless quiet)."""
@@ -95,27 +117,177 @@ def output_options(f: Callable) -> Callable:
     return callback_wrapper
 
 
-def config_options(f: Callable) -> Callable:
-    """Add ``-c/--config`` and repeatable ``--set KEY=VALUE``."""
-    f = click.option(
+def file_option(*decls: str, help: str, **kwargs) -> Callable:
+    """An option naming a file (``FILE``, not a folder): ``decls`` and ``kwargs`` as for
+    ``click.option``, e.g. ``file_option("--export", "export_path", help=...)``."""
+    return click.option(*decls, type=click.Path(dir_okay=False), help=help, **kwargs)
+
+
+def set_option(f: Callable) -> Callable:
+    """Add repeatable ``--set KEY=VALUE`` (``overrides``)."""
+    return click.option(
         "--set",
         "overrides",
         multiple=True,
         metavar="KEY=VALUE",
         help="Override a config value, e.g. --set acquire.seed=3 (repeatable).",
     )(f)
-    f = click.option(
-        "-c",
-        "--config",
-        "config_path",
-        type=click.Path(dir_okay=False),
-        help="Experiment config (YAML).",
-    )(f)
-    return f
+
+
+def config_options(f: Callable) -> Callable:
+    """Add ``-c/--config`` and repeatable ``--set KEY=VALUE``."""
+    f = set_option(f)
+    return file_option("-c", "--config", "config_path", help="Experiment config (YAML).")(f)
 
 
 def out_option(help_text: str) -> Callable:
     """The ``-o/--out FILE`` option naming the artifact a command writes (``out_path``)."""
+    return file_option("-o", "--out", "out_path", required=True, help=help_text)
+
+
+def plot_option(contents: str) -> Callable:
+    """The ``--plot DIR`` option (``plot_dir``): the folder a command writes its plots to.
+
+    Parameters
+    ----------
+    contents : str
+        What the folder receives, for the help text.
+    """
     return click.option(
-        "-o", "--out", "out_path", required=True, type=click.Path(dir_okay=False), help=help_text
+        "--plot",
+        "plot_dir",
+        type=click.Path(file_okay=False),
+        metavar="DIR",
+        help=f"Folder for the plots (created when they are written): {contents}.",
     )
+
+
+# --- flags as config overrides ------------------------------------------------------------------
+
+
+def flag_overrides(flags: Mapping[str, object]) -> list[str]:
+    """Turn command-line flags into ``--set`` items, to be applied after the user's ``--set``.
+
+    Parameters
+    ----------
+    flags : mapping
+        Dotted config key -> flag value. ``None`` (flag not given) and ``False`` (an on/off
+        flag left off) are skipped; a flag that turns a setting off passes its config value.
+
+    Returns
+    -------
+    list of str
+        ``section.key=value`` items in the order of ``flags``, each value written as YAML so
+        that the config loader reads back exactly the flag's value (``1e-05`` would be read
+        as a string, ``1.0e-05`` is a float; ``'3211'`` stays a string).
+
+    Examples
+    --------
+    >>> flag_overrides({"bode.f_min": 1e-5, "bode.band": None, "pid.compare": ["simc", "zn"]})
+    ['bode.f_min=1.0e-05', 'pid.compare=[simc, zn]']
+    """
+    return [
+        f"{key}={yaml_value(value)}"
+        for key, value in flags.items()
+        if value is not None and value is not False
+    ]
+
+
+def yaml_value(value) -> str:
+    """``value`` as one line of YAML (flow style), as an override's right-hand side."""
+    import yaml
+
+    text = yaml.safe_dump(value, default_flow_style=True, width=float("inf"), allow_unicode=True)
+    # A scalar document ends with an explicit end marker; a flow collection does not.
+    return text.removesuffix("\n...\n").rstrip("\n")
+
+
+# --- choices from the config schema ---------------------------------------------------------
+
+
+class DeferredChoice(click.Choice):
+    """A ``click.Choice`` whose values are looked up when first needed, so that listing the
+    commands (``sysdiag --help``) imports no config schema.
+
+    Parameters
+    ----------
+    values : callable
+        Returns the allowed values.
+    """
+
+    def __init__(self, values: Callable[[], Sequence[str]]):
+        self._lookup = values
+        self._values: tuple[str, ...] | None = None
+        self.case_sensitive = True
+
+    @property
+    def choices(self) -> tuple[str, ...]:
+        """The allowed values (looked up on first use)."""
+        if self._values is None:
+            self._values = tuple(self._lookup())
+        return self._values
+
+
+def schema_choice(dotted: str) -> DeferredChoice:
+    """The choice of the values config field ``dotted`` allows (its ``Literal`` in the schema)."""
+    return DeferredChoice(lambda: config_values(dotted))
+
+
+def config_values(dotted: str) -> tuple[str, ...]:
+    """The values a config field allows: the ``Literal`` of its annotation in the schema.
+
+    Parameters
+    ----------
+    dotted : str
+        The field's key as ``--set`` spells it, e.g. ``"identify.structure"`` or
+        ``"acquire.import.format"`` (aliases as in the config file).
+
+    Returns
+    -------
+    tuple of str
+        The values, in the schema's order (``None`` of an optional field left out).
+
+    Raises
+    ------
+    LookupError
+        If a part of the key names no field, or the field has no ``Literal`` values.
+    """
+    from pydantic import BaseModel
+
+    from sysdiag.config.schema import SysdiagConfig
+
+    model: type[BaseModel] = SysdiagConfig
+    *sections, name = dotted.split(".")
+    for part in sections:
+        inner = [t for t in _type_leaves(_field(model, part, dotted).annotation) if _is_model(t)]
+        if not inner:
+            raise LookupError(f"{dotted}: '{part}' is not a section")
+        model = inner[0]
+    leaves = _type_leaves(_field(model, name, dotted).annotation)
+    literals = [t for t in leaves if typing.get_origin(t) is typing.Literal]
+    values = [v for t in literals for v in typing.get_args(t)]
+    if not values:
+        raise LookupError(f"{dotted}: the schema lists no allowed values")
+    return tuple(str(v) for v in values)
+
+
+def _field(model, name: str, dotted: str):
+    for field_name, field in model.model_fields.items():
+        if name in (field_name, field.alias):
+            return field
+    raise LookupError(f"{dotted}: no field '{name}' in {model.__name__}")
+
+
+def _type_leaves(tp) -> list:
+    """The members of unions, optionals, ``Annotated`` and list items, down to plain types and
+    ``Literal`` s."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType, typing.Annotated, list):
+        return [leaf for arg in typing.get_args(tp) for leaf in _type_leaves(arg)]
+    return [tp]
+
+
+def _is_model(tp) -> bool:
+    from pydantic import BaseModel
+
+    return isinstance(tp, type) and issubclass(tp, BaseModel)

@@ -2,23 +2,26 @@
 
 from __future__ import annotations
 
-import math
-
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
-
-METHODS = ["optimize", "simc", "imc", "zn", "manual"]
+from sysdiag.cli.options import (
+    Output,
+    config_options,
+    flag_overrides,
+    out_option,
+    output_options,
+    plot_option,
+    schema_choice,
+)
+from sysdiag.cli.views.format import number
 
 
 @click.command("pid")
 @click.argument("model", required=False, type=click.Path(dir_okay=False))
 @config_options
 @out_option("PID result (.json): gains, margins, step and disturbance metrics, comparison.")
-@click.option(
-    "--plot", "plot_dir", type=click.Path(file_okay=False), help="Folder for the plots (PNG)."
-)
-@click.option("--method", type=click.Choice(METHODS), help="Tuning method (pid.method).")
+@plot_option("PNGs of the setpoint and disturbance steps, sensitivity, shaped setpoint")
+@click.option("--method", type=schema_choice("pid.method"), help="Tuning method (pid.method).")
 @click.option("--compare", help="Comma list of methods for the comparison table (pid.compare).")
 @click.option("--ms-max", type=float, help="Largest maximum sensitivity (pid.ms_max).")
 @click.option("--ts", type=float, help="Controller sample time for a continuous plant (pid.ts).")
@@ -52,33 +55,15 @@ def pid(
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.pid import run_pid
 
-    flags = []
-    if method:
-        flags.append(f"pid.method={method}")
-    if compare is not None:
-        items = [c.strip() for c in compare.split(",") if c.strip()]
-        flags.append(f"pid.compare=[{', '.join(items)}]")
-    if ms_max is not None:
-        flags.append(f"pid.ms_max={ms_max}")
-    if ts is not None:
-        flags.append(f"pid.ts={ts}")
+    compared = None if compare is None else [c.strip() for c in compare.split(",") if c.strip()]
+    flags = flag_overrides(
+        {"pid.method": method, "pid.compare": compared, "pid.ms_max": ms_max, "pid.ts": ts}
+    )
     cfg = load_config(config_path, [*overrides, *flags])
     with out.progress("pid", None):
         result = run_pid(cfg, model, out_path, config_path=config_path, plot_dir=plot_dir)
-    for warning in result["warnings"]:
-        out.warn(warning)
-    if out.json:
-        out.result_json(result["summary"])
-        return
-    out.table(comparison_table(result["summary"]))
-
-
-def _num(x, spec: str = ".3g") -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    if isinstance(x, float) and math.isinf(x):
-        return "inf"
-    return format(float(x), spec)
+    out.warn_all(result["warnings"])
+    out.result(result["summary"], lambda: [comparison_table(result["summary"])])
 
 
 #: Rows of the comparison table: (label, key of the comparison row, format).
@@ -119,5 +104,5 @@ def comparison_table(summary: dict):
     for r in rows:
         table.add_column(r["method"] + ("" if r["stable"] else " (unstable)"), justify="right")
     for label, key, spec in TABLE_ROWS:
-        table.add_row(label, *[_num(r[key], spec) for r in rows])
+        table.add_row(label, *[number(r[key], spec) for r in rows])
     return table

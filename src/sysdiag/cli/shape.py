@@ -2,14 +2,42 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
+from sysdiag.cli.options import (
+    Output,
+    config_options,
+    config_values,
+    file_option,
+    flag_overrides,
+    out_option,
+    output_options,
+    plot_option,
+)
+from sysdiag.cli.views.format import number
 
-COMMAND_TYPES = ("doublet", "3211", "step")
+#: The config key whose values name the command types ``--command`` takes besides a file.
+COMMAND_TYPE_KEY = "shape.command.type"
+#: Time rows of the table: (label, key of a shaper's summary, shown for the unshaped command).
+TIME_ROWS = (
+    ("move s", "move_time_s", True),
+    ("added move s", "added_move_time_s", False),
+    ("  theory s", "theory_added_move_time_s", False),
+    ("settling s", "settling_time_s", True),
+    ("added settling s", "added_settling_time_s", False),
+)
+
+
+class CommandOrFile(click.ParamType):
+    """``--command``: a command type the schema allows, or a dataset file (checked once the
+    config, which may give the default, is loaded)."""
+
+    name = "command"
+
+    def get_metavar(self, param, ctx) -> str:
+        return "|".join([*config_values(COMMAND_TYPE_KEY), "FILE"])
 
 
 @click.command("shape")
@@ -17,7 +45,7 @@ COMMAND_TYPES = ("doublet", "3211", "step")
 @click.option(
     "--command",
     "command",
-    metavar="doublet|3211|step|FILE",
+    type=CommandOrFile(),
     help="Command to shape: a type (parameters from shape.command) or a dataset file "
     "(its first input channel). Default: shape.command.type.",
 )
@@ -25,13 +53,10 @@ COMMAND_TYPES = ("doublet", "3211", "step")
 @out_option(
     "Shaped command dataset (.csv or .h5): the primary shaper's command and the model's response."
 )
-@click.option(
-    "--plot", "plot_dir", type=click.Path(file_okay=False), help="Folder for the plots (PNG)."
-)
-@click.option(
+@plot_option("PNGs of the commands, responses, response spectra and robustness curves")
+@file_option(
     "--report",
     "report_path",
-    type=click.Path(dir_okay=False),
     help="Also write the full report (robustness curves included) as JSON.",
 )
 @click.option("--primary", help="Label of the shaper written to the dataset (shape.primary).")
@@ -67,12 +92,13 @@ def shape(
     from sysdiag.errors import UsageError
     from sysdiag.pipeline.shape import run_shape
 
-    flags = [f"shape.primary={primary}"] if primary else []
+    flags = flag_overrides({"shape.primary": primary or None})
     cfg = load_config(config_path, [*overrides, *flags])
     command = command or cfg.shape.command.type
-    if command not in COMMAND_TYPES and not Path(command).is_file():
+    types = config_values(COMMAND_TYPE_KEY)
+    if command not in types and not Path(command).is_file():
         raise UsageError(
-            f"--command: '{command}' is neither {', '.join(COMMAND_TYPES)} nor an existing file"
+            f"--command: '{command}' is neither {', '.join(types)} nor an existing file"
         )
     result = run_shape(
         cfg,
@@ -83,18 +109,8 @@ def shape(
         plot_dir=plot_dir,
         report_path=report_path,
     )
-    for warning in result["warnings"]:
-        out.warn(warning)
-    if out.json:
-        out.result_json(result["summary"])
-        return
-    out.table(summary_table(result["summary"]))
-
-
-def _num(x, spec: str = ".3g") -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    return format(float(x), spec)
+    out.warn_all(result["warnings"])
+    out.result(result["summary"], lambda: [summary_table(result["summary"])])
 
 
 def summary_table(summary: dict):
@@ -118,15 +134,15 @@ def summary_table(summary: dict):
     for i, f in enumerate(summary["frequencies"]):
         src = f["source"].replace("response ", "")
         table.add_row(
-            f"dB @ {f['freq_hz']:.3g} Hz {src}",
+            f"dB @ {number(f['freq_hz'], '.3g')} Hz {src}",
             "0",
-            *[_num(s["attenuation_db"][i]["attenuation_db"], ".2f") for s in shapers],
+            *[number(s["attenuation_db"][i]["attenuation_db"], ".2f") for s in shapers],
         )
     for i, m in enumerate(summary["modes"]):
         table.add_row(
             f"residual % mode {m['index']}",
             "100",
-            *[_num(s["residual_pct"][i]["residual_pct"], ".3g") for s in shapers],
+            *[number(s["residual_pct"][i]["residual_pct"], ".3g") for s in shapers],
         )
         band = (
             100 * summary["shapers"][0]["robustness"][0]["band"]
@@ -136,15 +152,11 @@ def summary_table(summary: dict):
         table.add_row(
             f"  max, +/-{band:g} % freq.",
             "",
-            *[_num(_robust(s, m["index"]), ".3g") for s in shapers],
+            *[number(_robust(s, m["index"]), ".3g") for s in shapers],
         )
-    table.add_row("move s", _num(u["move_time_s"]), *[_num(s["move_time_s"]) for s in shapers])
-    table.add_row("added move s", "", *[_num(s["added_move_time_s"]) for s in shapers])
-    table.add_row("  theory s", "", *[_num(s.get("theory_added_move_time_s")) for s in shapers])
-    table.add_row(
-        "settling s", _num(u["settling_time_s"]), *[_num(s["settling_time_s"]) for s in shapers]
-    )
-    table.add_row("added settling s", "", *[_num(s["added_settling_time_s"]) for s in shapers])
+    for label, key, of_unshaped in TIME_ROWS:
+        unshaped = number(u[key], ".3g") if of_unshaped else ""
+        table.add_row(label, unshaped, *[number(s.get(key), ".3g") for s in shapers])
     return table
 
 

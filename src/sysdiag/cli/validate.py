@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import click
 
-from sysdiag.cli.options import Output, config_options, out_option, output_options
+from sysdiag.cli.options import (
+    Output,
+    config_options,
+    file_option,
+    flag_overrides,
+    out_option,
+    output_options,
+    plot_option,
+    schema_choice,
+)
+from sysdiag.cli.views.format import number
 
 
 @click.command("validate")
@@ -12,13 +22,12 @@ from sysdiag.cli.options import Output, config_options, out_option, output_optio
 @click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @config_options
 @out_option("Validation artifact to write (.json).")
-@click.option(
+@file_option(
     "--estimation",
     "estimation_path",
-    type=click.Path(dir_okay=False),
     help="The estimation dataset (recognised among DATA by its content otherwise).",
 )
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), help="Folder for PNG plots.")
+@plot_option("PNGs of the residual correlations, outputs, PSDs, pole-zero map")
 @click.option("--max-lag", type=int, help="Largest correlation lag M (validate.max_lag).")
 @click.option("--horizon", type=int, help="k of the k-step prediction fit (validate.horizon).")
 @click.option(
@@ -26,7 +35,7 @@ from sysdiag.cli.options import Output, config_options, out_option, output_optio
 )
 @click.option(
     "--initial-state",
-    type=click.Choice(["estimate", "zero", "discard"]),
+    type=schema_choice("validate.initial_state"),
     help="Initial state of simulation and prediction (validate.initial_state).",
 )
 @output_options
@@ -64,15 +73,14 @@ def validate(
     from sysdiag.errors import VerdictFailure
     from sysdiag.pipeline.validate import run_validate
 
-    flags = []
-    for key, value in (
-        ("max_lag", max_lag),
-        ("horizon", horizon),
-        ("min_fit_percent", min_fit),
-        ("initial_state", initial_state),
-    ):
-        if value is not None:
-            flags.append(f"validate.{key}={value}")
+    flags = flag_overrides(
+        {
+            "validate.max_lag": max_lag,
+            "validate.horizon": horizon,
+            "validate.min_fit_percent": min_fit,
+            "validate.initial_state": initial_state,
+        }
+    )
     cfg = load_config(config_path, [*overrides, *flags])
     with out.progress("validate", None):
         result = run_validate(
@@ -85,28 +93,13 @@ def validate(
             plot_dir=plot_dir,
         )
     report = result["report"]
-    if out.json:
-        out.result_json({"path": result["path"], "plots": result["plots"], **result["payload"]})
-    else:
-        for table in _tables(report, result["path"]):
-            out.table(table)
+    payload = {"path": result["path"], "plots": result["plots"], **result["payload"]}
+    out.result(payload, lambda: _tables(report, result["path"]))
     if report.failed:
         raise VerdictFailure(
             f"validation failed: {', '.join(report.failed)} (see {result['path']})",
             hint="the tables list each test's statistic and threshold",
         )
-
-
-def _fmt(x, spec: str = ".4g") -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float | int):
-        return format(x, spec)
-    if isinstance(x, list):
-        return _fmt(x[0], spec) if len(x) == 1 else ", ".join(_fmt(v, spec) for v in x)
-    return str(x)
 
 
 def _tables(report, path: str):
@@ -119,7 +112,7 @@ def _tables(report, path: str):
     for name, t in report.tests.items():
         result = "[green]pass[/]" if t.passed else "[red]fail[/]"
         tests.add_row(
-            name, _fmt(t.statistic), _fmt(t.threshold), result, "yes" if t.required else ""
+            name, number(t.statistic), number(t.threshold), result, "yes" if t.required else ""
         )
     k = report.tests["fit"].details.get("horizon", 1)
     fits = Table(title="fit per dataset", title_justify="left")
@@ -137,18 +130,18 @@ def _tables(report, path: str):
         fits.add_row(
             r.name,
             r.role,
-            _fmt(r.fit["simulation_percent"], ".1f"),
-            _fmt(r.fit["prediction_percent"], ".1f"),
-            _fmt(r.fit["rms_simulation"], ".3g") + (f" {units[0]}" if len(units) == 1 else ""),
+            number(r.fit["simulation_percent"], ".1f"),
+            number(r.fit["prediction_percent"], ".1f"),
+            number(r.fit["rms_simulation"], ".3g") + (f" {units[0]}" if len(units) == 1 else ""),
         )
         white = list(r.whiteness.values())
         indep = list(r.independence.values())
         resid.add_row(
             r.name + (" *" if r.in_residual_tests else ""),
-            _fmt([w["lag1"] for w in white], ".3f"),
-            _fmt([w["p_value"] for w in white], ".3g"),
+            number([w["lag1"] for w in white], ".3f"),
+            number([w["p_value"] for w in white], ".3g"),
             _passes([w["passed"] for w in white]),
-            _fmt([d["p_value"] for d in indep], ".3g"),
+            number([d["p_value"] for d in indep], ".3g"),
             _passes([d["passed"] for d in indep]),
         )
     samp = report.sampling
@@ -157,10 +150,7 @@ def _tables(report, path: str):
         sampling.add_column(col, justify="right")
     sampling.add_row(
         str(samp.get("diagnosis", "-")).replace("_", " "),
-        _fmt(samp.get("fs_hz")),
-        _fmt(samp.get("bandwidth_hz")),
-        _fmt(samp.get("ratio")),
-        _fmt(samp.get("recommended_fs_hz")),
+        *(number(samp.get(key)) for key in ("fs_hz", "bandwidth_hz", "ratio", "recommended_fs_hz")),
     )
     tables = [tests, fits, resid, sampling]
     if report.notes:

@@ -29,8 +29,7 @@ import numpy as np
 
 from sysdiag.data import IOData
 from sysdiag.diagnosis.config import DiagnoseConfig
-from sysdiag.diagnosis.diagnose import check_baseline, check_compatible, diagnose_dataset
-from sysdiag.diagnosis.param_change import refit_config
+from sysdiag.diagnosis.diagnose import check_inputs, diagnose_dataset
 from sysdiag.errors import InputDataError
 from sysdiag.model.types import Model
 
@@ -87,10 +86,7 @@ def calibrate(
             f"{len(records)}",
             hint="record more healthy runs (each with new input and noise)",
         )
-    check_baseline(baseline)
-    icfg = refit_config(baseline, envelope)
-    for name, data in records:
-        check_compatible(baseline, data, icfg, name)
+    icfg = check_inputs(baseline, records, envelope)
     plain = copy.copy(baseline)
     plain.info = {k: v for k, v in baseline.info.items() if k != CALIBRATION_KEY}
     run_cfg = cfg.model_copy(update={"variance_test": "theory"})

@@ -40,6 +40,7 @@ import numpy as np
 
 from sysdiag.diagnosis.residuals import Residuals, tail_p, tail_threshold
 from sysdiag.diagnosis.types import DetectorResult
+from sysdiag.stats.multiple import alpha_split
 
 #: Largest number of blocks of the GLR grid.
 GLR_MAX_BLOCKS = 200
@@ -49,15 +50,29 @@ MIN_SEGMENT_SAMPLES = 20
 MC_CHUNK = 50
 #: Simulated records per GLR batch (the surface is blocks x blocks per record).
 GLR_CHUNK = 8
-
-
-def _split(alpha: float, parts: int) -> float:
-    return 1.0 - (1.0 - alpha) ** (1.0 / max(parts, 1))
+#: Name in the report of each tail law of :func:`~sysdiag.diagnosis.residuals.tail_threshold`.
+TAIL_NAMES = {"exp": "exponential", "xexp": "x exp(-x)"}
 
 
 def min_segment(n: int, fraction: float) -> int:
     """Warm-up and shortest segment in samples."""
     return int(max(MIN_SEGMENT_SAMPLES, math.ceil(fraction * n)))
+
+
+def _monte_carlo_result(
+    name: str, stat: float, thr: float, alpha: float, null_s: np.ndarray, shape: str, ny: int,
+    times: tuple[float | None, float | None], details: dict,
+) -> DetectorResult:  # fmt: skip
+    """A change detector's result against its simulated null: the p-value from the tail law,
+    times the outputs (the largest statistic over ``ny`` of them was taken); ``times`` are the
+    alarm and change times."""
+    p = tail_p(stat, null_s, shape) * ny
+    details = {**details, "null_runs": int(null_s.size), "null_mean": float(null_s.mean())}
+    return DetectorResult(
+        name, stat, thr, bool(stat > thr), alpha, min(1.0, p),
+        method=f"Monte Carlo null (white Gaussian residuals), {TAIL_NAMES[shape]} tail",
+        alarm_time=times[0], change_time=times[1], details=details,
+    )  # fmt: skip
 
 
 # --- CUSUM ----------------------------------------------------------------------------------
@@ -132,22 +147,16 @@ def cusum_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]
     n, ny = res.e.shape
     warm = min_segment(n, cfg.change_min_segment)
     rho, nu = float(cfg.cusum_variance_ratio), float(cfg.cusum_mean_shift)
-    a = _split(alpha, ny)
-    best, series = None, None
-    for i in range(ny):
-        sample = _cusum_null(n, warm, rho, nu, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
-        thr_i = tail_threshold(sample, a, "exp")
-        paths = cusum_paths(res.e[:, i][None, :], warm, rho, nu)[:, 0, :]
-        g = paths.max(axis=0)
-        stat = float(g.max())
-        if best is None or stat / thr_i > best[0] / best[4]:
-            best = (stat, i, paths, g, thr_i, sample)
-            series = {"time": res.time[warm:], "statistic": g}
-    stat, out, paths, g, thr, null_s = best
-    alarm = stat > thr
+    null_s = _cusum_null(n, warm, rho, nu, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
+    thr = tail_threshold(null_s, alpha_split(alpha, ny), "exp")
+    per_output = [cusum_paths(res.e[:, i][None, :], warm, rho, nu)[:, 0, :] for i in range(ny)]
+    out = int(np.argmax([p.max() for p in per_output]))  # same null for every output
+    paths = per_output[out]
+    g = paths.max(axis=0)
+    stat = float(g.max())
     alarm_time = change_time = None
     kind = None
-    if alarm:
+    if stat > thr:
         k = int(np.argmax(g > thr))
         which = int(np.argmax(paths[:, k]))
         kind = ("variance increase", "mean increase", "mean decrease")[which]
@@ -155,15 +164,10 @@ def cusum_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]
         zero = np.flatnonzero(path == 0.0)
         k0 = int(zero[-1]) + 1 if zero.size else 0
         alarm_time, change_time = float(res.time[warm + k]), float(res.time[warm + min(k0, k)])
-    p = tail_p(stat, null_s, "exp") * ny
-    details = {"output": out, "warmup_samples": warm, "rho": rho, "nu": nu, "change": kind,
-               "null_runs": int(null_s.size), "null_mean": float(null_s.mean())}  # fmt: skip
-    result = DetectorResult(
-        "cusum", stat, thr, alarm, alpha, min(1.0, p),
-        method="Monte Carlo null (white Gaussian residuals), exponential tail",
-        alarm_time=alarm_time, change_time=change_time, details=details,
-    )  # fmt: skip
-    return result, {**series, "threshold": thr}
+    details = {"output": out, "warmup_samples": warm, "rho": rho, "nu": nu, "change": kind}
+    result = _monte_carlo_result("cusum", stat, thr, alpha, null_s, "exp", ny,
+                                 (alarm_time, change_time), details)  # fmt: skip
+    return result, {"time": res.time[warm:], "statistic": g, "threshold": thr}
 
 
 # --- GLR --------------------------------------------------------------------------------------
@@ -228,32 +232,22 @@ def glr_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]:
     n, ny = res.e.shape
     seg = min_segment(n, cfg.change_min_segment)
     edges = _grid(n)
-    a = _split(alpha, ny)
-    best = None
-    for i in range(ny):
-        sample = _glr_null(n, seg, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
-        thr_i = tail_threshold(sample, a, "xexp")
-        g = glr_surface(res.e[:, i][None, :], edges, seg)[0]
-        per_k = g.max(axis=0)
-        stat = float(per_k.max())
-        if best is None or stat / thr_i > best[0] / best[4]:
-            best = (stat, i, g, per_k, thr_i, sample)
-    stat, out, g, per_k, thr, null_s = best
-    alarm = bool(stat > thr)
+    null_s = _glr_null(n, seg, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
+    thr = tail_threshold(null_s, alpha_split(alpha, ny), "xexp")
+    surfaces = [glr_surface(res.e[:, i][None, :], edges, seg)[0] for i in range(ny)]
+    out = int(np.argmax([s.max() for s in surfaces]))  # same null for every output
+    g = surfaces[out]
+    per_k = g.max(axis=0)
+    stat = float(per_k.max())
     alarm_time = change_time = None
-    if alarm:
+    if stat > thr:
         k = int(np.argmax(per_k > thr))
         alarm_time = float(res.time[edges[k] - 1])
         j = int(np.argmax(g[:, -1]))
         change_time = float(res.time[min(edges[j], n - 1)])
     stat_series = np.where(np.isfinite(per_k), per_k, 0.0)
-    p = tail_p(stat, null_s, "xexp") * ny
-    details = {"output": out, "min_segment_samples": seg, "blocks": int(edges.size - 1),
-               "null_runs": int(null_s.size), "null_mean": float(null_s.mean())}  # fmt: skip
-    result = DetectorResult(
-        "glr", stat, thr, alarm, alpha, min(1.0, p),
-        method="Monte Carlo null (white Gaussian residuals), x exp(-x) tail",
-        alarm_time=alarm_time, change_time=change_time, details=details,
-    )  # fmt: skip
+    details = {"output": out, "min_segment_samples": seg, "blocks": int(edges.size - 1)}
+    result = _monte_carlo_result("glr", stat, thr, alpha, null_s, "xexp", ny,
+                                 (alarm_time, change_time), details)  # fmt: skip
     t_edges = res.time[np.clip(edges - 1, 0, n - 1)]
     return result, {"time": t_edges, "statistic": stat_series, "threshold": thr}

@@ -15,8 +15,9 @@ state, as in the nozzle paper); each new record is compared with it by
   trajectory (:mod:`sysdiag.diagnosis.online`).
 
 False alarms. Each voting detector gets ``alpha_i = 1 - (1 - alpha)^(1/n)`` (Sidak; or
-``alpha / n``, Bonferroni) of the configured rate ``alpha`` so that the verdict's false-alarm
-rate is at most ``alpha`` (exactly for independent detectors; the union bound otherwise).
+``alpha / n``, Bonferroni; :func:`sysdiag.stats.multiple.alpha_split`) of the configured rate
+``alpha`` so that the verdict's false-alarm rate is at most ``alpha`` (exactly for independent
+detectors; the union bound otherwise).
 Thresholds come from the statistics' distributions where they are known (F, chi-square, the
 Pickands bound), from a seeded Monte Carlo null with the theoretical tail where only the tail
 is known (CUSUM, GLR), and are raised by the calibration factors measured on healthy records
@@ -68,6 +69,7 @@ from sysdiag.diagnosis.residuals import (
     mean_test,
     prediction_errors,
     project_out,
+    residual_whiteness,
     trend_fit,
     variance_test,
     whiteness_test,
@@ -77,6 +79,7 @@ from sysdiag.errors import EstimationError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.preprocess import preprocess
 from sysdiag.model.types import Model
+from sysdiag.stats.multiple import alpha_split
 
 #: A change counts as inside the record when estimated after this fraction of it.
 INSIDE_FRACTION = 0.05
@@ -88,12 +91,6 @@ BASELINE_SHARE_LIMIT = 0.005
 #: Fraction of the record between an estimated change time and the sizing segment after it (and
 #: the end of the data checked against the baseline before it).
 SEGMENT_GUARD = 0.01
-
-
-def alpha_split(alpha: float, n: int, method: str = "sidak") -> float:
-    """Per-detector rate so that ``n`` detectors together false-alarm with rate ``alpha``."""
-    n = max(int(n), 1)
-    return alpha / n if method == "bonferroni" else 1.0 - (1.0 - alpha) ** (1.0 / n)
 
 
 def _voting(cfg: DiagnoseConfig, quantity: str | None) -> list[str]:
@@ -255,12 +252,9 @@ def _structure_changed(model: Model, data: IOData, cfg: DiagnoseConfig) -> bool:
     """Whether the baseline's structure, identified again on the whole record, still leaves
     non-white residuals (Ljung-Box at ``isolation_alpha``): dynamics its orders cannot describe.
     (Not asked for a change inside the record, whose two halves no single model fits.)"""
-    from scipy import stats
-
-    from sysdiag.diagnosis.residuals import ljung_box
-
-    q = ljung_box(prediction_errors(model, data).e, cfg.whiteness_lags)
-    return bool(np.any(q > stats.chi2.isf(cfg.isolation_alpha, cfg.whiteness_lags)))
+    e = prediction_errors(model, data).e
+    test = residual_whiteness(e, cfg.whiteness_lags, cfg.isolation_alpha)
+    return bool(np.any(test.statistic > test.threshold))
 
 
 def _isolate(baseline, data, k0, m1, results, cfg, quantity, phys0, info, icfg) -> list[Fault]:
@@ -319,6 +313,37 @@ def _isolate(baseline, data, k0, m1, results, cfg, quantity, phys0, info, icfg) 
     return faults
 
 
+def check_inputs(
+    baseline: Model,
+    records: list[tuple[str, IOData]],
+    envelope: dict | None = None,
+    source: str = "baseline",
+) -> IdentifyConfig:
+    """Refuse a baseline or a record diagnose cannot use, before any computation (exit 2).
+
+    Parameters
+    ----------
+    baseline : Model
+        The baseline (:func:`~sysdiag.diagnosis.param_change.check_baseline`).
+    records : list of (str, IOData)
+        ``(name, record)`` pairs (:func:`~sysdiag.diagnosis.param_change.check_compatible`).
+    envelope : dict, optional
+        The baseline artifact's envelope.
+    source : str
+        Name of the baseline in the messages.
+
+    Returns
+    -------
+    IdentifyConfig
+        The refit config (:func:`~sysdiag.diagnosis.param_change.refit_config`).
+    """
+    check_baseline(baseline, source)
+    icfg = refit_config(baseline, envelope)
+    for name, data in records:
+        check_compatible(baseline, data, icfg, name)
+    return icfg
+
+
 def diagnose(
     baseline: Model,
     records: list[tuple[str, IOData]],
@@ -352,10 +377,7 @@ def diagnose(
         The refit on a record failed.
     """
     cfg = cfg or DiagnoseConfig()
-    check_baseline(baseline)
-    icfg = refit_config(baseline, envelope)
-    for name, data in records:
-        check_compatible(baseline, data, icfg, name)
+    icfg = check_inputs(baseline, records, envelope)
     out = [diagnose_dataset(baseline, data, cfg, icfg, name) for name, data in records]
     calib = baseline.info.get("diagnosis_calibration")
     summary = {

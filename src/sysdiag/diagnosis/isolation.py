@@ -50,8 +50,9 @@ import math
 import numpy as np
 from scipy import stats
 
-from sysdiag.diagnosis.param_change import PHYSICAL_NAMES, Physical, _inverse
+from sysdiag.diagnosis.param_change import PHYSICAL_NAMES, Physical, _inverse, first_pair_poles
 from sysdiag.diagnosis.types import DetectorResult, Fault
+from sysdiag.modal.analysis import frequency_damping
 from sysdiag.model.delta import STD_STEP, Z95, model_with_parameters, numerical_jacobian
 from sysdiag.model.types import Model
 
@@ -200,13 +201,10 @@ def gain_signatures(model: Model) -> dict[str, np.ndarray]:
 
 def modes(model: Model) -> list[tuple[float, float]]:
     """``(fn_hz, zeta)`` of every complex pole pair of output 1 / input 1, by frequency."""
-    _, den = model.transfer(0, 0)
-    den = np.trim_zeros(np.asarray(den, dtype=float), "b")
-    poles = np.roots(den) if den.size > 1 else np.zeros(0)
-    poles = poles[(poles.imag > COMPLEX_TOL) & (np.abs(poles) > 0)]
-    s = np.log(poles.astype(complex)) / model.ts
-    out = sorted((float(abs(x) / (2 * np.pi)), float(-x.real / abs(x))) for x in s)
-    return out
+    poles = first_pair_poles(model)
+    upper = poles[(poles.imag > COMPLEX_TOL) & (np.abs(poles) > 0)]
+    found = (frequency_damping(p, model.ts) for p in upper)
+    return sorted((float(wn / (2 * np.pi)), float(zeta)) for _, wn, zeta in found)
 
 
 def _mode_vector(model: Model, n: int) -> np.ndarray:

@@ -25,11 +25,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from sysdiag.data import IOData
+from sysdiag.data import IOData, format_ts_pair, same_ts
 from sysdiag.diagnosis.types import DetectorResult
 from sysdiag.errors import InputDataError
 from sysdiag.identify.config import IdentifyConfig, PreprocessConfig
 from sysdiag.model.delta import STD_STEP, model_with_parameters, numerical_jacobian
+from sysdiag.model.poles import pole_modes
 from sysdiag.model.types import Model
 
 SDOF_QUANTITIES = ("displacement", "velocity", "acceleration")
@@ -39,8 +40,6 @@ PHYSICAL_NAMES = ("m", "k", "c")
 #: A record needs at least this many samples per model parameter (and ``MIN_RECORD_SAMPLES``).
 MIN_SAMPLES_PER_PARAMETER = 10
 MIN_RECORD_SAMPLES = 50
-#: Relative tolerance on equal sample times.
-TS_RTOL = 1e-9
 
 
 def check_baseline(model: Model, source: str = "baseline") -> None:
@@ -63,8 +62,9 @@ def check_baseline(model: Model, source: str = "baseline") -> None:
 
 
 def check_compatible(model: Model, data: IOData, icfg: IdentifyConfig, source: str) -> None:
-    """Refuse a record whose channels or sample time differ from the baseline's, or that is
-    too short for the structure (exit 2)."""
+    """Refuse a record whose channels or sample time (after the baseline's decimation, within
+    :data:`sysdiag.data.TS_RTOL`) differ from the baseline's, or that is too short for the
+    structure (exit 2)."""
     for role, have, want in (("input", data.inputs, model.inputs),
                              ("output", data.outputs, model.outputs)):  # fmt: skip
         if len(have) != len(want):
@@ -77,10 +77,12 @@ def check_compatible(model: Model, data: IOData, icfg: IdentifyConfig, source: s
                     f"{source}: {role} channel '{h.name}' [{h.unit}] differs from the baseline's "
                     f"'{w.name}' [{w.unit}]"
                 )
-    ts = data.ts * icfg.preprocess.decimate
-    if abs(ts - model.ts) > TS_RTOL * model.ts:
+    decimate = icfg.preprocess.decimate
+    if not same_ts(data.ts * decimate, model.ts):
+        mine, theirs = format_ts_pair(data.ts * decimate, model.ts)
+        after = f" after decimation by {decimate}" if decimate > 1 else ""
         raise InputDataError(
-            f"{source}: sample time {data.ts:g} s differs from the baseline's {model.ts:g} s",
+            f"{source}: sample time {mine} s{after} differs from the baseline's {theirs} s",
             hint="resample the record or identify a baseline at this rate",
         )
     d = model.parameter_vector().size
@@ -138,8 +140,7 @@ def refit(data: IOData, icfg: IdentifyConfig) -> Model:
     """Identify ``icfg``'s structure on already preprocessed data."""
     from sysdiag.identify.registry import fit
 
-    model, _ = fit(data, icfg.model_copy(update={"preprocess": PreprocessConfig()}))
-    return model
+    return fit(data, icfg.model_copy(update={"preprocess": PreprocessConfig()})).model
 
 
 def n_samples(model: Model) -> int:
@@ -189,6 +190,14 @@ def parameter_test(m0: Model, m1: Model, alpha: float) -> DetectorResult:
 # --- the SDOF template ---------------------------------------------------------------------
 
 
+def first_pair_poles(model: Model) -> np.ndarray:
+    """Poles in ``z`` of the transfer function from input 1 to output 1 (the trailing zero
+    coefficients of its denominator in ``q^-1``, poles at the origin, left out)."""
+    _, den = model.transfer(0, 0)
+    den = np.trim_zeros(np.asarray(den, dtype=float), "b")
+    return np.roots(den) if den.size > 1 else np.zeros(0)
+
+
 def sdof_applicable(model: Model, template: str) -> str | None:
     """The output quantity when the SDOF template applies, else None.
 
@@ -206,9 +215,7 @@ def sdof_applicable(model: Model, template: str) -> str | None:
         and quantity in SDOF_QUANTITIES
     )
     if ok:
-        _, den = model.transfer(0, 0)
-        den = np.trim_zeros(np.asarray(den, dtype=float), "b")
-        poles = np.roots(den) if den.size > 1 else np.zeros(0)
+        poles = first_pair_poles(model)
         ok = poles.size == 2 and abs(poles[0].imag) > 0
     if not ok and template == "sdof":
         raise InputDataError(
@@ -240,12 +247,9 @@ def sdof_arrays(num: np.ndarray, den: np.ndarray, ts: float, quantity: str) -> d
     d1, d2 = den[..., 1], den[..., 2]
     with np.errstate(all="ignore"):
         root = np.sqrt((d1 * d1 - 4.0 * d2).astype(complex))
-        z = (-d1 + root) / 2.0
-        s = np.log(z) / ts
-        wn = np.abs(s)
-        sigma = -s.real
-        wd = np.abs(s.imag)
-        zeta = sigma / wn
+        pole = pole_modes((-d1 + root) / 2.0, ts)
+        wn, zeta = pole.wn_rad_s, pole.zeta
+        sigma, wd = -pole.s.real, np.abs(pole.s.imag)
         if quantity == "displacement":
             k = np.sum(den, axis=-1) / np.sum(num, axis=-1)
             m = k / wn**2
@@ -257,7 +261,7 @@ def sdof_arrays(num: np.ndarray, den: np.ndarray, ts: float, quantity: str) -> d
             m = np.exp(-sigma * ts) * np.sin(wd * ts) / (wd * h1)
             k = m * wn**2
         c = 2.0 * zeta * wn * m
-    return {"m": m, "k": k, "c": c, "fn_hz": wn / (2.0 * np.pi), "zeta": zeta}
+    return {"m": m, "k": k, "c": c, "fn_hz": pole.fn_hz, "zeta": zeta}
 
 
 def _qinv_pair(model: Model) -> tuple[np.ndarray, np.ndarray]:

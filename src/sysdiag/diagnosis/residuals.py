@@ -3,7 +3,7 @@
 Residuals
 ---------
 ``e = D/C (A y - sum_j B_j/F_j q^-nk_j u_j)`` per output from rest, the first ``n0 = na + nd``
-samples left out (:func:`sysdiag.identify.pem.predictor.errors`, the predictor the estimate
+samples left out (:func:`sysdiag.model.predictor.one_step_errors`, the predictor the estimate
 minimised); for an output-error model this is the simulation error ``y - B/F u``. Under the
 healthy hypothesis they are the model's innovations: white, zero mean, variance ``sigma0^2``
 (the baseline's ``noise_variance``).
@@ -15,7 +15,8 @@ Tests (each per output; with several outputs the detector's rate is split over t
   record's own, so the test does not depend on the noise level). It sees a sensor bias (mean)
   and a drift (slope) and sizes both.
 * ``whiteness``: Ljung-Box ``Q = n (n + 2) sum_k r_k^2 / (n - k)`` over ``whiteness_lags``
-  lags, ``chi^2(lags)``.
+  lags, ``chi^2(lags)`` (:mod:`sysdiag.stats.whiteness`; nothing was fitted to these
+  residuals, so no parameter is subtracted from the degrees of freedom).
 * ``variance``: ``F = s^2 / sigma0^2`` with ``s^2`` the mean- and trend-free residual variance,
   ``F(n - 2, N0 - d)`` when the noise level is the same in every record (``N0 - d`` the
   baseline's degrees of freedom, so the baseline's own uncertainty is accounted for). A real
@@ -35,11 +36,10 @@ from scipy import stats
 from sysdiag.data import IOData
 from sysdiag.diagnosis.types import DetectorResult
 from sysdiag.errors import InputDataError
-from sysdiag.identify.pem.predictor import Orders, Polys, errors
+from sysdiag.model.predictor import one_step_errors
 from sysdiag.model.types import Model
-
-#: Two-sided 95 % normal quantile for the intervals.
-Z95 = 1.959963984540054
+from sysdiag.stats.multiple import alpha_split
+from sysdiag.stats.whiteness import LjungBox, autocorrelation, ljung_box
 
 
 @dataclass
@@ -62,12 +62,6 @@ class Residuals:
     time: np.ndarray
     y_sim: np.ndarray
     n_start: int
-
-
-def block_orders(block) -> Orders:
-    """The predictor's :class:`Orders` of a model's polynomial block."""
-    o = block.orders
-    return Orders(o["na"], tuple(o["nb"]), o["nc"], o["nd"], tuple(o["nf"]), tuple(o["nk"]))
 
 
 def prediction_errors(model: Model, data: IOData) -> Residuals:
@@ -98,10 +92,6 @@ def prediction_errors(model: Model, data: IOData) -> Residuals:
         sim = simulate(model, data.u)[n0:]
     time = data.ts * np.arange(n0, data.n_samples)
     return Residuals(np.ascontiguousarray(e), time, sim, n0)
-
-
-def _split(alpha: float, parts: int) -> float:
-    return 1.0 - (1.0 - alpha) ** (1.0 / max(parts, 1))
 
 
 def trend_fit(e: np.ndarray, time: np.ndarray) -> dict:
@@ -153,7 +143,7 @@ def mean_test(res: Residuals, alpha: float, jacs=None, cov0=None) -> DetectorRes
             cov = a @ cov0 @ a.T + np.diag([fit["mean_std"][i] ** 2, fit["slope_std"][i] ** 2])
             v = np.array([fit["mean"][i], fit["slope"][i]])
             stat[i] = float(v @ np.linalg.solve(cov, v))
-    a = _split(alpha, ny)
+    a = alpha_split(alpha, ny)
     thr = 2.0 * stats.f.ppf(1.0 - a, 2, max(n - 2, 1))
     p = stats.f.sf(stat / 2.0, 2, max(n - 2, 1))
     worst = int(np.nanargmin(p))
@@ -175,31 +165,40 @@ def mean_test(res: Residuals, alpha: float, jacs=None, cov0=None) -> DetectorRes
     )  # fmt: skip
 
 
-def ljung_box(e: np.ndarray, lags: int) -> np.ndarray:
-    """Ljung-Box statistic of each column over ``lags`` lags (mean removed)."""
-    n = e.shape[0]
-    x = e - e.mean(axis=0)
-    denom = np.sum(x * x, axis=0)
-    denom[denom == 0] = 1.0
-    q = np.zeros(e.shape[1])
-    for k in range(1, min(lags, n - 1) + 1):
-        r = np.sum(x[k:] * x[:-k], axis=0) / denom
-        q += r * r / (n - k)
-    return n * (n + 2) * q
+def residual_whiteness(e: np.ndarray, lags: int, alpha: float) -> LjungBox:
+    """Ljung-Box test of each residual column against ``chi^2(lags)``.
+
+    No parameter is subtracted from the degrees of freedom: the baseline was fitted to other
+    data, not to these residuals (:mod:`sysdiag.stats.whiteness`).
+
+    Parameters
+    ----------
+    e : ndarray, shape (n, ny)
+        Residuals of one record.
+    lags : int
+        Lags of the statistic.
+    alpha : float
+        Level of the threshold.
+
+    Returns
+    -------
+    LjungBox
+        Statistic and p-value arrays over the columns.
+    """
+    acf = np.array([autocorrelation(col, lags) for col in e.T])
+    return ljung_box(acf, e.shape[0], alpha=alpha)
 
 
 def whiteness_test(res: Residuals, lags: int, alpha: float) -> DetectorResult:
     """Ljung-Box test of the residuals against ``chi^2(lags)``."""
     n, ny = res.e.shape
     lags = int(min(lags, max(n // 4, 1)))
-    q = ljung_box(res.e, lags)
-    a = _split(alpha, ny)
-    thr = stats.chi2.ppf(1.0 - a, lags)
-    p = stats.chi2.sf(q, lags)
-    worst = int(np.argmin(p))
+    test = residual_whiteness(res.e, lags, alpha_split(alpha, ny))
+    q, thr = test.statistic, test.threshold
+    worst = int(np.argmin(test.p_value))
     return DetectorResult(
-        "whiteness", float(q[worst]), float(thr), bool(q[worst] > thr), alpha,
-        float(min(1.0, p[worst] * ny)), method=f"theory: chi2({lags})",
+        "whiteness", float(q[worst]), thr, bool(q[worst] > thr), alpha,
+        float(min(1.0, test.p_value[worst] * ny)), method=f"theory: chi2({test.dof})",
         details={"output": worst, "lags": lags, "q": q.tolist()},
     )  # fmt: skip
 
@@ -240,7 +239,7 @@ def variance_test(
     s2 = trend_fit(res.e, res.time)["s2"]
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = s2 / np.asarray(sigma2_0, dtype=float)
-    a = _split(alpha, ny)
+    a = alpha_split(alpha, ny)
     dof1 = max(n - 2, 1)
     details = {"ratio": ratio.tolist(), "s2": s2.tolist(), "sigma2_0": list(map(float, sigma2_0))}
     if calibration is not None:
@@ -299,14 +298,12 @@ def error_jacobian(model: Model, data: IOData) -> list[np.ndarray]:
     sizes = [b.parameter_vector().size for b in model.poly]
     d, out, pos = sum(sizes), [], 0
     for i, block in enumerate(model.poly):
-        orders = block_orders(block)
-        p = Polys(block.A, block.B, block.C, block.D, block.F)
         y = np.ascontiguousarray(data.y[:, i], dtype=float)
         with np.errstate(all="ignore"):
-            e, ws, v = errors(p, orders, u_rows, y)
-            jac = dense_jacobian(gradient_signals(p, orders, u_rows, y, e, ws, v), y.size)
+            e, ws, v = one_step_errors(block, u_rows, y)
+            jac = dense_jacobian(gradient_signals(block, u_rows, y, e, ws, v), y.size)
         full = np.zeros((data.n_samples - n0, d))
-        full[:, pos : pos + sizes[i]] = jac[n0 - orders.n_start :]
+        full[:, pos : pos + sizes[i]] = jac[n0 - block.poly_orders.n_start :]
         out.append(full)
         pos += sizes[i]
     return out

@@ -42,7 +42,6 @@ from sysdiag.diagnosis.param_change import refit
 from sysdiag.diagnosis.types import DetectorResult, Fault
 from sysdiag.errors import EstimationError
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.model.delta import block_with_parameters
 from sysdiag.model.types import Model
 
 #: Gauss-Newton iterations at most, relative loss change that stops them, relative step.
@@ -74,7 +73,7 @@ def _free_basis(block, n: int) -> np.ndarray:
 
 
 def _residual(block0, theta: np.ndarray, s: np.ndarray, u_rows, y):
-    blk = block_with_parameters(block0, theta)
+    blk = block0.with_parameters(theta)
     with np.errstate(all="ignore"):
         return y - _sim(blk, u_rows) - _free_basis(blk, y.size) @ s
 
@@ -100,7 +99,7 @@ def _oe_segment(baseline: Model, seg: IOData) -> Model:
             tm[i] -= steps[i]
             jac[:, i] = (_residual(block0, tp, s, u_rows, y)
                          - _residual(block0, tm, s, u_rows, y)) / (2 * steps[i])  # fmt: skip
-        jac[:, d:] = -_free_basis(block_with_parameters(block0, theta), y.size)
+        jac[:, d:] = -_free_basis(block0.with_parameters(theta), y.size)
         scale = np.linalg.norm(jac, axis=0)
         scale[scale == 0] = 1.0
         improved = False
@@ -125,7 +124,7 @@ def _oe_segment(baseline: Model, seg: IOData) -> Model:
     sigma2 = loss / max(y.size - d - m, 1)
     cov = sigma2 * np.linalg.pinv(jac.T @ jac)[:d, :d]
     out = copy.copy(baseline)
-    out.poly = [block_with_parameters(block0, theta)]
+    out.poly = [block0.with_parameters(theta)]
     out.covariance = cov
     out.noise_variance = np.array([sigma2])
     out.fit = {"n_samples": int(y.size), "loss": loss / y.size, "n_params": d + m}

@@ -1,6 +1,6 @@
 """Frequency responses: the computations behind ``sysdiag bode``.
 
-Public API (implemented in the ``frequency_*`` modules and re-exported here):
+Public API (implemented in the modules named below and re-exported here):
 
 * :class:`FrequencyResponse` -- response ``(n, ny, nu)`` with optional bands and coherence,
   and :func:`frequency_grid`, a log or linear grid in Hz up to Nyquist
@@ -14,6 +14,9 @@ Public API (implemented in the ``frequency_*`` modules and re-exported here):
   matrices of :mod:`sysdiag.frequency.spectra`);
 * :func:`periodic_estimate` -- period averaging of a multisine response
   (:mod:`sysdiag.frequency.periodic`).
+
+What ``bode`` reports per channel pair (modes, peaks, DC gain) is in
+:mod:`sysdiag.frequency.peaks`.
 """
 
 from __future__ import annotations

@@ -43,24 +43,46 @@ def frf_columns(fr: FrequencyResponse) -> dict[str, np.ndarray]:
         without a band; ``mag_db_low`` is ``-inf`` where the band reaches zero magnitude).
         Every pair always has all columns, so the CSV layout does not depend on the method.
     """
-    mag, phase = fr.magnitude_db(), fr.phase_deg()
+    arrays = {
+        "mag_db": fr.magnitude_db(),
+        "phase_deg": fr.phase_deg(),
+        "real": fr.response.real,
+        "imag": fr.response.imag,
+        "coherence": fr.coherence,
+        "mag_db_low": fr.mag_db_low,
+        "mag_db_high": fr.mag_db_high,
+        "phase_deg_low": fr.phase_deg_low,
+        "phase_deg_high": fr.phase_deg_high,
+    }
+    ordered = {q: arrays[q] for q in PAIR_QUANTITIES}
+    return {"freq_hz": fr.freq_hz.copy(), **pair_columns(fr, ordered)}
+
+
+def pair_columns(fr: FrequencyResponse, arrays: dict[str, np.ndarray | None]) -> dict:
+    """Per-pair columns of ``arrays``, named by :func:`frf_column_name`.
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+        Gives the frequencies and the channel names.
+    arrays : dict of str to ndarray of shape (n, ny, nu), or None
+        The quantities, in column order; ``None`` gives a column of NaN.
+
+    Returns
+    -------
+    dict of str to ndarray, each of shape (n,)
+        For every pair ``"output/input"`` (outputs outer), every quantity of ``arrays`` as a
+        float column (a copy).
+    """
     nan = np.full(fr.freq_hz.shape, np.nan)
-    cols: dict[str, np.ndarray] = {"freq_hz": fr.freq_hz.copy()}
+    cols: dict[str, np.ndarray] = {}
     for i, out in enumerate(fr.outputs):
         for j, inp in enumerate(fr.inputs):
             pair = f"{out}/{inp}"
-            values = {
-                "mag_db": mag[:, i, j],
-                "phase_deg": phase[:, i, j],
-                "real": fr.response[:, i, j].real,
-                "imag": fr.response[:, i, j].imag,
-                "coherence": nan if fr.coherence is None else fr.coherence[:, i, j],
-            }
-            for q in ("mag_db_low", "mag_db_high", "phase_deg_low", "phase_deg_high"):
-                arr = getattr(fr, q)
-                values[q] = nan if arr is None else arr[:, i, j]
-            for q in PAIR_QUANTITIES:
-                cols[frf_column_name(q, pair)] = np.array(values[q], dtype=float)
+            for q, arr in arrays.items():
+                cols[frf_column_name(q, pair)] = np.array(
+                    nan if arr is None else arr[:, i, j], dtype=float
+                )
     return cols
 
 

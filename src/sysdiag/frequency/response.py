@@ -161,18 +161,6 @@ class FrequencyResponse:
         """Phase in degrees, unwrapped along frequency per pair, shape (n, ny, nu)."""
         return np.degrees(unwrap_phase(self.response))
 
-    def columns(self) -> dict[str, np.ndarray]:
-        """The CSV columns (see :func:`sysdiag.frequency.report.frf_columns`)."""
-        from sysdiag.frequency.report import frf_columns
-
-        return frf_columns(self)
-
-    def to_frame(self):
-        """The CSV columns as a ``pandas.DataFrame``."""
-        import pandas as pd
-
-        return pd.DataFrame(self.columns())
-
     def to_dict(self) -> dict[str, Any]:
         """Plain form (arrays kept as ndarrays, complex split into real and imaginary parts)."""
         d: dict[str, Any] = {

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sysdiag.data import IOData
+from sysdiag.data import IOData, check_records
 from sysdiag.errors import ConfigError, InputDataError
 from sysdiag.frequency.response import check_frequencies
 
@@ -25,8 +25,6 @@ SPA_LAG_FRACTION = 0.1
 SPA_N_FREQ = 128
 #: Samples per block of Welch segments transformed at once (bounds the memory).
 BLOCK_ELEMENTS = 1 << 22
-#: Relative tolerance on the sample times of several records.
-TS_REL_TOL = 1e-9
 
 
 @dataclass
@@ -62,23 +60,18 @@ def as_record_list(data: IOData | Sequence[IOData]) -> list[IOData]:
     Raises
     ------
     InputDataError
-        No record, no input or output channel, different channel counts or sample times,
-        non-finite samples.
+        No record, no input or output channel, different channel counts or sample times
+        (:func:`sysdiag.data.check_records`, records numbered from 1), non-finite samples.
     """
     records = [data] if isinstance(data, IOData) else list(data)
     if not records:
         raise InputDataError("no data record given")
-    first = records[0]
-    nu, ny = first.u.shape[1], first.y.shape[1]
-    if nu == 0 or ny == 0:
+    if records[0].u.shape[1] == 0 or records[0].y.shape[1] == 0:
         raise InputDataError("a frequency response needs at least one input and one output")
-    for k, r in enumerate(records):
-        if r.u.shape[1] != nu or r.y.shape[1] != ny:
-            raise InputDataError(f"record {k} has other channels than record 0")
-        if not math.isclose(r.ts, first.ts, rel_tol=TS_REL_TOL):
-            raise InputDataError(f"record {k} has ts = {r.ts} s, record 0 has {first.ts} s")
+    check_records(records)
+    for k, r in enumerate(records, 1):
         if not (np.all(np.isfinite(r.u)) and np.all(np.isfinite(r.y))):
-            raise InputDataError(f"record {k} contains NaN or infinite samples")
+            raise InputDataError(f"record {k}: contains NaN or infinite samples")
     return records
 
 

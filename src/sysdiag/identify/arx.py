@@ -35,7 +35,7 @@ from sysdiag.identify.regressors import (
     output_records,
     per_input,
 )
-from sysdiag.model.types import Model, PolyBlock
+from sysdiag.model.types import Model, PolyBlock, PolyOrders
 
 DEFAULT_NA = 2
 DEFAULT_NB = 2
@@ -274,15 +274,8 @@ def fit_arx_block(
 
 def block_from_theta(theta: np.ndarray, na: int, nb: Sequence[int], nk: Sequence[int]):
     """An ARX :class:`PolyBlock` (``C = D = F_j = [1]``) from its parameter vector."""
-    b_polys = np.split(np.asarray(theta[na:], float), np.cumsum(nb)[:-1]) if len(nb) else []
-    return PolyBlock(
-        A=np.concatenate([[1.0], theta[:na]]),
-        B=list(b_polys),
-        C=[1.0],
-        D=[1.0],
-        F=[[1.0]] * len(nb),
-        nk=list(nk),
-    )
+    orders = PolyOrders(int(na), tuple(nb), 0, 0, (0,) * len(nb), tuple(nk))
+    return PolyBlock.from_parameters(theta, orders)
 
 
 def resolve_orders(cfg: IdentifyConfig, n_inputs: int) -> tuple[int, list[int], list[int]]:

@@ -98,7 +98,7 @@ def _split(records: Sequence[IOData], frac: float, n_start: int):
         cut = n - int(round(frac * n))
         if cut <= n_start + 1 or cut >= n:
             raise EstimationError(
-                f"record {k} ({n} samples) is too short to hold out "
+                f"record {k + 1} ({n} samples) is too short to hold out "
                 f"{frac:.0%} for validation after the first {n_start} samples",
                 hint="use a longer record or another criterion",
             )

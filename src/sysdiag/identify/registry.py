@@ -1,28 +1,112 @@
-"""One entry point for every estimator: ``fit(datas, cfg) -> Model``.
+"""One entry point for every estimator: ``fit(datas, cfg) -> FitResult``.
 
-Structures map to their estimator modules, imported on demand so that a command only loads the
-numerics it uses.
+:data:`ESTIMATORS` maps each structure to its estimator; an entry imports its estimator module
+on demand, so that a command only loads the numerics it uses. A new estimator is one function
+and one entry of the table.
 """
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from sysdiag.data import IOData
+from sysdiag.data import IOData, check_records, data_digest
 from sysdiag.errors import InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.preprocess import preprocess
 from sysdiag.model.types import Model
 
+if TYPE_CHECKING:
+    from sysdiag.identify.recursive.trajectory import RecursiveTrajectory
+
 ProgressFn = Callable[[int, int | None], None]
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What :func:`fit` returns: the model and what the estimation made on the side.
+
+    Attributes
+    ----------
+    model : Model
+        The estimate, with ``preprocessing`` and the data digests recorded.
+    grid : list of dict or None
+        Order selection (``cfg.grid`` set): one row per candidate, see
+        :func:`sysdiag.identify.order.select_order`.
+    trajectory : RecursiveTrajectory or None
+        Recursive estimation (structure ``"rls"``): the estimate after every sample.
+    """
+
+    model: Model
+    grid: list[dict] | None = None
+    trajectory: RecursiveTrajectory | None = None
+
+
+Estimator = Callable[[list[IOData], IdentifyConfig, ProgressFn | None], FitResult]
+
+
+def _arx(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+    from sysdiag.identify.arx import fit_arx
+
+    return FitResult(fit_arx(records, cfg))
+
+
+def _iv(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+    from sysdiag.identify.iv import fit_iv
+
+    return FitResult(fit_iv(records, cfg))
+
+
+def _pem(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+    from sysdiag.identify.pem.estimator import fit_pem
+
+    return FitResult(fit_pem(records, cfg, progress=progress))
+
+
+def _subspace(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+    from sysdiag.identify.subspace.estimators import fit_subspace
+
+    return FitResult(fit_subspace(records, cfg, progress=progress))
+
+
+def _recursive(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None
+) -> FitResult:
+    from sysdiag.identify.recursive.estimators import fit_recursive
+
+    if len(records) != 1:
+        raise InputDataError(f"recursive estimation takes one record, got {len(records)}")
+    model, trajectory = fit_recursive(records[0], cfg, progress=progress)
+    return FitResult(model, trajectory=trajectory)
+
+
+def _order_grid(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None
+) -> FitResult:
+    from sysdiag.identify.order import select_order
+
+    model, rows = select_order(records, cfg)
+    return FitResult(model, grid=rows)
+
+
+#: The estimator of every structure (``cfg.grid`` set: order selection instead).
+ESTIMATORS: dict[str, Estimator] = {
+    "arx": _arx,
+    "iv": _iv,
+    "armax": _pem,
+    "oe": _pem,
+    "bj": _pem,
+    "poly": _pem,
+    "n4sid": _subspace,
+    "moesp": _subspace,
+    "rls": _recursive,
+}
 
 
 def fit(
     datas: IOData | list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None = None
-) -> tuple[Model, dict]:
+) -> FitResult:
     """Preprocess the records and estimate the configured structure.
 
     Parameters
@@ -36,11 +120,16 @@ def fit(
 
     Returns
     -------
-    Model
-        The estimate, with ``preprocessing`` recorded.
-    dict
-        Extras for the command: ``grid`` (order-selection table rows) and ``trajectory``
-        (recursive estimation) when applicable.
+    FitResult
+        The model (``preprocessing``, ``info["n_records"]`` and ``info["data_sha256"]``
+        recorded), with the order-selection table or the recursive trajectory when the
+        estimation made one.
+
+    Raises
+    ------
+    InputDataError
+        No record, a record without input or output channel, or records whose channel
+        counts or sample times differ.
     """
     records = datas if isinstance(datas, list) else [datas]
     _check_compatible(records)
@@ -49,63 +138,23 @@ def fit(
         out, step = preprocess(rec, cfg.preprocess)
         processed.append(out)
         steps.append(step)
-    extras: dict = {}
-    structure = cfg.structure
-    if cfg.grid is not None:
-        from sysdiag.identify.order import select_order
-
-        model, rows = select_order(processed, cfg)
-        extras["grid"] = rows
-    elif structure == "arx":
-        from sysdiag.identify.arx import fit_arx
-
-        model = fit_arx(processed, cfg)
-    elif structure == "iv":
-        from sysdiag.identify.iv import fit_iv
-
-        model = fit_iv(processed, cfg)
-    elif structure in ("armax", "oe", "bj", "poly"):
-        from sysdiag.identify.pem.estimator import fit_pem
-
-        model = fit_pem(processed, cfg, progress=progress)
-    elif structure in ("n4sid", "moesp"):
-        from sysdiag.identify.subspace.estimators import fit_subspace
-
-        model = fit_subspace(processed, cfg, progress=progress)
-    elif structure == "rls":
-        from sysdiag.identify.recursive.estimators import fit_recursive
-
-        if len(processed) != 1:
-            raise InputDataError(f"recursive estimation takes one record, got {len(processed)}")
-        model, trajectory = fit_recursive(processed[0], cfg, progress=progress)
-        extras["trajectory"] = trajectory
-    else:  # pragma: no cover - the config schema restricts structure
-        raise InputDataError(f"unknown structure {structure!r}")
+    estimator = _order_grid if cfg.grid is not None else ESTIMATORS.get(cfg.structure)
+    if estimator is None:  # pragma: no cover - the config schema restricts structure
+        raise InputDataError(f"unknown structure {cfg.structure!r}")
+    result = estimator(processed, cfg, progress)
+    model = result.model
     model.preprocessing = {"steps": steps[0] if len(steps) == 1 else steps}
     model.info.setdefault("n_records", len(records))
-    model.info["data_sha256"] = [_array_digest(r) for r in records]
-    return model, extras
+    model.info["data_sha256"] = [data_digest(r) for r in records]
+    return result
 
 
 def _check_compatible(records: list[IOData]) -> None:
     if not records:
         raise InputDataError("no dataset given")
-    first = records[0]
     for k, rec in enumerate(records):
         if rec.u.shape[1] == 0:
             raise InputDataError(f"dataset {k + 1}: has no input channel to identify from")
         if rec.y.shape[1] == 0:
             raise InputDataError(f"dataset {k + 1}: has no output channel to identify")
-        if rec.u.shape[1] != first.u.shape[1] or rec.y.shape[1] != first.y.shape[1]:
-            raise InputDataError(f"dataset {k + 1}: channels differ from dataset 1's")
-        if abs(rec.ts - first.ts) > 1e-12 * first.ts:
-            raise InputDataError(
-                f"dataset {k + 1}: sample time {rec.ts} differs from dataset 1's {first.ts}"
-            )
-
-
-def _array_digest(data: IOData) -> str:
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(data.u).tobytes())
-    h.update(np.ascontiguousarray(data.y).tobytes())
-    return h.hexdigest()
+    check_records(records, [f"dataset {k + 1}" for k in range(len(records))])

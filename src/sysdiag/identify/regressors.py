@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sysdiag.data import IOData
+from sysdiag.data import IOData, check_records
 from sysdiag.errors import ConfigError, EstimationError, InputDataError
 
 _EPS = np.finfo(float).eps
@@ -112,7 +112,8 @@ def as_records(datas: IOData | Sequence[IOData]) -> list[IOData]:
     ------
     InputDataError
         No record, no input or no output channel, records with different channel counts or
-        sample times. (Non-finite samples are found later, from the factorisation.)
+        sample times (:func:`sysdiag.data.check_records`; records are numbered from 1).
+        Non-finite samples are found later, from the factorisation.
     """
     records = [datas] if isinstance(datas, IOData) else list(datas)
     if not records:
@@ -127,14 +128,7 @@ def as_records(datas: IOData | Sequence[IOData]) -> list[IOData]:
             "the dataset has no input channel",
             hint="mark at least one column as an input (the estimators need an input)",
         )
-    for i, rec in enumerate(records):
-        if rec.u.shape[1] != first.u.shape[1] or rec.y.shape[1] != first.y.shape[1]:
-            raise InputDataError(
-                f"record {i} has {rec.u.shape[1]} inputs and {rec.y.shape[1]} outputs; "
-                f"record 0 has {first.u.shape[1]} and {first.y.shape[1]}"
-            )
-        if not np.isclose(rec.ts, first.ts, rtol=1e-9, atol=0.0):
-            raise InputDataError(f"record {i} has sample time {rec.ts} s, record 0 {first.ts} s")
+    check_records(records)
     return records
 
 
@@ -335,11 +329,11 @@ def check_finite(records: Sequence[Record], names: Sequence[str]) -> None:
     """Raise :class:`InputDataError` naming the first record and channel with NaN or inf."""
     for r, (y, u) in enumerate(records):
         if not np.all(np.isfinite(y)):
-            raise InputDataError(f"record {r}: output '{names[0]}' has NaN or infinite samples")
+            raise InputDataError(f"record {r + 1}: output '{names[0]}' has NaN or infinite samples")
         bad = np.flatnonzero(~np.all(np.isfinite(u), axis=0))
         if bad.size:
             raise InputDataError(
-                f"record {r}: input '{names[1 + bad[0]]}' has NaN or infinite samples",
+                f"record {r + 1}: input '{names[1 + bad[0]]}' has NaN or infinite samples",
                 hint="repair or cut the record (sysdiag acquire repairs gaps)",
             )
 

@@ -36,6 +36,7 @@ import numpy as np
 from sysdiag.modal.lscf import LscfResult, lscf_fit, stabilization_chart_data
 from sysdiag.modal.lsfd import lsfd_residues, mac
 from sysdiag.model.delta import delta_method
+from sysdiag.model.poles import continuous_poles, pole_modes
 from sysdiag.model.types import Model
 
 __all__ = [
@@ -43,7 +44,7 @@ __all__ = [
     "LscfResult",
     "ModalReport",
     "channel_modal",
-    "continuous_pole",
+    "frequency_damping",
     "lscf_fit",
     "lsfd_residues",
     "mac",
@@ -62,11 +63,6 @@ ORIGIN_TOL = 1e-12
 #: Numerator coefficients below ``ZERO_COEF_TOL * max|coef|`` count as zero (state-space
 #: models, whose transfer functions come from ``scipy.signal.ss2tf``).
 ZERO_COEF_TOL = 1e-12
-
-
-def continuous_pole(z: complex, ts: float) -> complex:
-    """Continuous-equivalent pole ``ln(z) / ts`` (principal branch)."""
-    return complex(np.log(complex(z)) / ts)
 
 
 def _c(v: complex) -> list[float]:
@@ -176,9 +172,37 @@ def _residue(num: np.ndarray, den: np.ndarray, p: complex) -> complex | None:
     return complex(np.polyval(num, p) / dd)
 
 
-def _mode(num, den, p: complex, ts: float) -> dict:
-    s = continuous_pole(p, ts)
+def frequency_damping(p: complex, ts: float) -> tuple[complex, float, float]:
+    """Continuous-equivalent pole, natural frequency and damping ratio of one discrete pole.
+
+    ``abs`` of the scalar (the C library's ``hypot``) and not the vectorised ``|s|`` of
+    :func:`sysdiag.model.poles.pole_modes`, which can differ from it in the last bit: these
+    values feed finite differences (the delta method here and in
+    :func:`sysdiag.diagnosis.isolation.mode_changes`) and shaper designs, which magnify it.
+
+    Parameters
+    ----------
+    p : complex
+        Pole in the z-plane (not at the origin).
+    ts : float
+        Sample time in s.
+
+    Returns
+    -------
+    s : complex
+        ``ln(p) / ts``.
+    wn : float
+        ``|s|`` in rad/s.
+    zeta : float
+        ``-Re(s) / |s|``.
+    """
+    s = complex(continuous_poles(p, ts))
     wn = abs(s)
+    return s, wn, -s.real / wn
+
+
+def _mode(num, den, p: complex, ts: float) -> dict:
+    s, wn, zeta = frequency_damping(p, ts)
     r = _residue(num, den, p)
     flags = []
     if abs(p) > 1.0 + MARGINAL_TOL:
@@ -190,7 +214,7 @@ def _mode(num, den, p: complex, ts: float) -> dict:
     return {
         "freq_hz": float(wn / (2 * np.pi)),
         "wn_rad_s": float(wn),
-        "damping_ratio": float(-s.real / wn),
+        "damping_ratio": float(zeta),
         "pole_z": _c(p),
         "pole_s": _c(s),
         "residue_z": None if r is None else _c(r),
@@ -212,14 +236,15 @@ def _real_pole(z: float, ts: float) -> dict:
             "flags": ["negative real pole: no continuous equivalent"]
             + (["unstable (|z| > 1)"] if z < -1.0 - MARGINAL_TOL else []),
         }
+    tau = float(pole_modes(z, ts).tau_s)
     if z > 1.0:
         return {
             "pole_z": float(z),
-            "tau_s": float(ts / np.log(z)),
+            "tau_s": -tau,  # the growth time: a growing mode's time constant is negative
             "kind": "unstable",
             "flags": ["unstable (|z| > 1): tau_s is the growth time"],
         }
-    return {"pole_z": float(z), "tau_s": float(-ts / np.log(z)), "kind": "lag", "flags": []}
+    return {"pole_z": float(z), "tau_s": tau, "kind": "lag", "flags": []}
 
 
 def _pair_poles(model: Model, i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
@@ -287,9 +312,8 @@ def _mode_uncertainty(model: Model, i: int, j: int, ch: ChannelModal) -> None:
         out = []
         for p in nominal:
             q = roots[np.argmin(np.abs(roots - p))]
-            q = complex(q.real, abs(q.imag))
-            s = continuous_pole(q, model.ts)
-            out += [abs(s) / (2 * np.pi), -s.real / abs(s)]
+            _, wn, zeta = frequency_damping(complex(q.real, abs(q.imag)), model.ts)
+            out += [wn / (2 * np.pi), zeta]
         return np.array(out)
 
     _, cov = delta_method(model, fun)

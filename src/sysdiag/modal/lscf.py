@@ -47,16 +47,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from sysdiag.errors import EstimationError, InputDataError
 from sysdiag.modal.lsfd import DEFAULT_RESIDUALS, _as_frf, lsfd_residues, mac
+from sysdiag.model.poles import continuous_poles
 
-try:  # small dense products: one BLAS thread avoids oversubscription on shared machines
-    from threadpoolctl import threadpool_limits
-except ImportError:  # pragma: no cover - optional
-    threadpool_limits = None
-
-#: BLAS threads used by :func:`lscf_fit` (its matrices are a few tens of columns wide).
+#: BLAS threads used by :func:`lscf_fit` (its matrices are a few tens of columns wide): one
+#: thread avoids oversubscription on shared machines.
 BLAS_THREADS = 1
 
 #: Relative frequency change for a pole to be stable in frequency.
@@ -103,8 +101,7 @@ def _poles_of_order(blocks, p: int, nu: int, dt: float) -> np.ndarray:
         comp[: npn - nu, nu:] = np.eye(npn - nu)
     comp[npn - nu :, :] = -alpha_low.reshape(p, nu, nu).transpose(0, 2, 1).reshape(npn, nu).T
     z = np.linalg.eigvals(comp)
-    z = z[np.abs(z) > 0]
-    return np.log(z.astype(complex)) / dt
+    return continuous_poles(z[np.abs(z) > 0], dt)
 
 
 def _physical(lam: np.ndarray, band, max_damping: float) -> np.ndarray:
@@ -302,8 +299,6 @@ def lscf_fit(
         min_orders=min_orders,
         residuals=residuals,
     )
-    if threadpool_limits is None:  # pragma: no cover - optional
-        return _lscf(freq_hz, H, band, orders, ts_equivalent, **kwargs)
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
         return _lscf(freq_hz, H, band, orders, ts_equivalent, **kwargs)
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sysdiag.model.types import Model, PolyBlock
+from sysdiag.model.types import Model
 
 #: Relative central-difference step (about the cube root of machine epsilon, slightly larger
 #: because the derived quantities go through polynomial roots).
@@ -29,39 +29,6 @@ TINY_STEP = 1e-8
 Z95 = 1.959963984540054
 
 
-def block_with_parameters(block: PolyBlock, theta: np.ndarray) -> PolyBlock:
-    """A copy of `block` whose free parameters are `theta` (documented order a, b, c, d, f).
-
-    Parameters
-    ----------
-    block : PolyBlock
-        Template block (orders and delays are kept).
-    theta : ndarray
-        New parameter vector, length ``block.parameter_vector().size``.
-
-    Returns
-    -------
-    PolyBlock
-    """
-    theta = np.asarray(theta, dtype=float)
-    pos = 0
-
-    def take(n: int) -> np.ndarray:
-        nonlocal pos
-        out = theta[pos : pos + n]
-        pos += n
-        return out
-
-    a = np.concatenate([[1.0], take(len(block.A) - 1)])
-    b = [take(len(bj)).copy() for bj in block.B]
-    c = np.concatenate([[1.0], take(len(block.C) - 1)])
-    d = np.concatenate([[1.0], take(len(block.D) - 1)])
-    f = [np.concatenate([[1.0], take(len(fj) - 1)]) for fj in block.F]
-    if pos != theta.size:
-        raise ValueError(f"parameter vector has {theta.size} entries, the block needs {pos}")
-    return PolyBlock(a, b, c, d, f, list(block.nk))
-
-
 def model_with_parameters(model: Model, theta: np.ndarray) -> Model:
     """A shallow copy of a polynomial `model` with parameter vector `theta` (all outputs)."""
     if model.poly is None:
@@ -70,7 +37,7 @@ def model_with_parameters(model: Model, theta: np.ndarray) -> Model:
     blocks, pos = [], 0
     for blk in model.poly:
         n = blk.parameter_vector().size
-        blocks.append(block_with_parameters(blk, theta[pos : pos + n]))
+        blocks.append(blk.with_parameters(theta[pos : pos + n]))
         pos += n
     new = copy.copy(model)
     new.poly = blocks

@@ -6,7 +6,7 @@ q^-nk_j`` and ``H = C / (A D)``:
 * simulation: ``y_sim = sum_j G_j u_j``;
 * one-step predictor ``y_hat = (1 - D A / C) y + sum_j D B_j / (C F_j) q^-nk_j u_j``, i.e. the
   errors ``e_1 = D / C (A y - sum_j B_j / F_j q^-nk_j u_j)``, computed by
-  :func:`sysdiag.identify.pem.predictor.errors`, the function the estimators minimise;
+  :func:`sysdiag.model.predictor.one_step_errors`, the function the estimators minimise;
 * k-step predictor ``y_hat(t|t-k) = y(t) - Hbar_k(q) e_1(t)`` with ``Hbar_k = sum_{i<k} h_i
   q^-i`` the first ``k`` impulse-response coefficients of ``H`` (the polynomial division
   ``H = Hbar_k + q^-k R_k``): the errors of the k-step predictor are the one-step errors
@@ -30,8 +30,9 @@ Initial state (``initial_state``)
     The filters' free responses from an unknown initial state are fitted by least squares to
     the errors (prediction) or to the measured output (simulation) over the first samples:
     until the slowest free response has decayed by ``X0_DECAY``, at least ``X0_MIN_FACTOR``
-    samples per unknown, at most ``X0_WINDOW_MAX`` (the window of the subspace estimator, so
-    that a state-space model's residuals match its estimator's). Every sample is then usable.
+    samples per unknown, at most ``X0_WINDOW_MAX`` (:mod:`sysdiag.model.statespace`; the
+    subspace estimator fits its initial states on the same window, so that a state-space
+    model's residuals match its estimator's). Every sample is then usable.
 ``"discard"``
     Filters from rest and the transient dropped: ``discard_samples`` samples, or when that
     is 0 the samples until the slowest free response has decayed by ``DISCARD_DECAY``.
@@ -51,16 +52,17 @@ from scipy.signal import lfilter
 
 from sysdiag.data import IOData
 from sysdiag.errors import InputDataError
-from sysdiag.identify.pem.predictor import Orders, Polys, errors
+from sysdiag.model.predictor import one_step_errors, simulate_block
+from sysdiag.model.statespace import (
+    X0_DECAY,
+    X0_MIN_FACTOR,
+    X0_WINDOW_MAX,
+    fit_initial_state,
+    simulate_discrete_ss,
+)
 from sysdiag.model.types import Model, PolyBlock, StateSpaceBlock
-from sysdiag.plants.noise import simulate_discrete_ss
 
 INITIAL_STATES = ("estimate", "zero", "discard")
-#: Relative level to which the slowest free response decays inside the initial-state window.
-X0_DECAY = 1e-8
-#: Largest initial-state window in samples, and the least samples per unknown in it.
-X0_WINDOW_MAX = 10_000
-X0_MIN_FACTOR = 10
 #: Relative level of the free response below which ``"discard"`` considers the transient over.
 DISCARD_DECAY = 1e-3
 #: Relative singular-value cut-off of the initial-state least squares (redundant free responses).
@@ -119,7 +121,7 @@ def simulate(
         return y_sim
     out = np.empty((u.shape[0], model.n_outputs))
     for i, block in enumerate(model.poly):
-        out[:, i] = _poly_simulate(block, u)
+        out[:, i] = simulate_block(block, u)
         if initial_state == "estimate":
             out[:, i] += _free_fit(_sim_terms(block), y[:, i] - out[:, i])
     return out
@@ -270,11 +272,6 @@ def transient_length(model: Model, n: int, predictor: bool, decay: float = DISCA
 # -- polynomial models ----------------------------------------------------------------------------
 
 
-def _orders(block: PolyBlock) -> Orders:
-    o = block.orders
-    return Orders(o["na"], tuple(o["nb"]), o["nc"], o["nd"], tuple(o["nf"]), tuple(o["nk"]))
-
-
 def _zero_start(block: PolyBlock, structure: str) -> int:
     o = block.orders
     if structure in EQUATION_ERROR_STRUCTURES:
@@ -285,16 +282,6 @@ def _zero_start(block: PolyBlock, structure: str) -> int:
 
 def _delayed(b: np.ndarray, nk: int) -> np.ndarray:
     return np.concatenate([np.zeros(nk), b]) if b.size else np.zeros(1)
-
-
-def _poly_simulate(block: PolyBlock, u: np.ndarray) -> np.ndarray:
-    out = np.zeros(u.shape[0])
-    with np.errstate(all="ignore"):
-        for j in range(len(block.B)):
-            if block.B[j].size:
-                num = _delayed(block.B[j], block.nk[j])
-                out += lfilter(num, np.convolve(block.A, block.F[j]), u[:, j])
-    return out
 
 
 def _sim_terms(block: PolyBlock) -> list[tuple[int, np.ndarray]]:
@@ -323,8 +310,7 @@ def _predictor_dens(block: PolyBlock) -> list[np.ndarray]:
 def _poly_errors(block: PolyBlock, u: np.ndarray, y: np.ndarray, estimate: bool) -> np.ndarray:
     with np.errstate(all="ignore"):
         if not estimate:
-            p = Polys(block.A, block.B, block.C, block.D, block.F)
-            return errors(p, _orders(block), np.ascontiguousarray(u.T), y)[0]
+            return one_step_errors(block, np.ascontiguousarray(u.T), y)[0]
         terms = _predictor_terms(block)
         e = np.zeros(y.size)
         for num, den, ch in terms:
@@ -390,39 +376,26 @@ def _free_fit(terms: list[tuple[int, np.ndarray]], target: np.ndarray) -> np.nda
 
 
 def _ss_errors(ss: StateSpaceBlock, u: np.ndarray, y: np.ndarray, estimate: bool) -> np.ndarray:
-    ny = ss.C.shape[0]
-    k = np.zeros((ss.A.shape[0], ny)) if ss.K is None else ss.K
-    a = ss.A - k @ ss.C
-    b = np.hstack([ss.B - k @ ss.D, k])
-    d = np.hstack([ss.D, np.zeros((ny, ny))])
+    a, b, c, d = ss.predictor()
     with np.errstate(all="ignore"):
-        e = y - simulate_discrete_ss(a, b, ss.C, d, np.hstack([u, y]))[0]
+        e = y - simulate_discrete_ss(a, b, c, d, np.hstack([u, y]))[0]
     if estimate:
-        e -= _ss_free_fit(a, ss.C, e)
+        e -= _ss_free_fit(a, c, e)
     return e
 
 
 def _ss_free_fit(a: np.ndarray, c: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """``C a^t x0`` with ``x0`` fitted by least squares to ``target`` over the first samples."""
-    n, ny = a.shape[0], c.shape[0]
-    n_samp = target.shape[0]
-    if n == 0 or n_samp == 0:
+    """``C a^t x0`` over the whole record, ``x0`` fitted to ``target`` on its first samples."""
+    fitted = fit_initial_state(a, c, target)
+    if fitted is None:
         return np.zeros_like(target)
-    nw = min(n_samp, X0_WINDOW_MAX)
-    rho = _spectral_radius(a)
-    if 0 < rho < 1:
-        nw = min(nw, max(X0_MIN_FACTOR * n, math.ceil(math.log(X0_DECAY) / math.log(rho))))
-    if not np.all(np.isfinite(target[:nw])):
-        return np.zeros_like(target)
-    phi = np.empty((nw, ny, n))
-    ca = c.copy()
-    for t in range(nw):
-        phi[t] = ca
-        ca = ca @ a
-    x0 = np.linalg.lstsq(phi.reshape(nw * ny, n), target[:nw].ravel(), rcond=None)[0]
+    n, ny, n_samp = a.shape[0], c.shape[0], target.shape[0]
     zeros_in = np.zeros((n_samp, 1))
     with np.errstate(all="ignore"):
-        return simulate_discrete_ss(a, np.zeros((n, 1)), c, np.zeros((ny, 1)), zeros_in, x0=x0)[0]
+        free = simulate_discrete_ss(
+            a, np.zeros((n, 1)), c, np.zeros((ny, 1)), zeros_in, x0=fitted[0]
+        )
+    return free[0]
 
 
 # -- helpers --------------------------------------------------------------------------------------

@@ -24,12 +24,62 @@ import numpy as np
 from sysdiag.data import Channel
 from sysdiag.errors import InputDataError
 
-MODEL_STRUCTURES = ("arx", "armax", "oe", "bj", "poly", "iv", "ss", "rls")
+
+@dataclass(frozen=True)
+class PolyOrders:
+    """Orders of one polynomial block: ``na, nc, nd`` and, one entry per input, ``nb, nf, nk``.
+
+    ``nb_j`` counts the coefficients of ``B_j`` (the delay ``nk_j`` apart); the others are
+    degrees of monic polynomials.
+    """
+
+    na: int
+    nb: tuple[int, ...]
+    nc: int
+    nd: int
+    nf: tuple[int, ...]
+    nk: tuple[int, ...]
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs."""
+        return len(self.nb)
+
+    @property
+    def n_params(self) -> int:
+        """Number of free parameters of the block."""
+        return self.na + sum(self.nb) + self.nc + self.nd + sum(self.nf)
+
+    @property
+    def has_noise_filter(self) -> bool:
+        """Whether the one-step predictor filters through ``D / C``."""
+        return self.nc > 0 or self.nd > 0
+
+    @property
+    def n_start(self) -> int:
+        """First sample ``n0 = na + nd`` of the one-step prediction errors."""
+        return self.na + self.nd
+
+    def to_dict(self) -> dict:
+        """``na, nb, nc, nd, nf, nk`` with the per-input orders as lists (artifact form)."""
+        return {
+            "na": self.na,
+            "nb": list(self.nb),
+            "nc": self.nc,
+            "nd": self.nd,
+            "nf": list(self.nf),
+            "nk": list(self.nk),
+        }
 
 
 @dataclass
 class PolyBlock:
-    """The polynomials of one output: A, C, D (arrays) and B, F, nk (one entry per input)."""
+    """The polynomials of one output: A, C, D (arrays) and B, F, nk (one entry per input).
+
+    The free parameters (:meth:`parameter_vector`) are the coefficients after the leading 1 of
+    the monic ``A, C, D, F_j`` and every coefficient of ``B_j``; :meth:`from_parameters` and
+    :meth:`with_parameters` are the inverse.
+    """
 
     A: np.ndarray
     B: list[np.ndarray]
@@ -49,21 +99,72 @@ class PolyBlock:
             raise ValueError("B, F and nk need one entry per input")
 
     @property
+    def poly_orders(self) -> PolyOrders:
+        """The block's orders."""
+        return PolyOrders(
+            na=len(self.A) - 1,
+            nb=tuple(len(b) for b in self.B),
+            nc=len(self.C) - 1,
+            nd=len(self.D) - 1,
+            nf=tuple(len(f) - 1 for f in self.F),
+            nk=tuple(self.nk),
+        )
+
+    @property
     def orders(self) -> dict:
         """``na, nb, nc, nd, nf, nk`` (nb, nf, nk as lists over inputs)."""
-        return {
-            "na": len(self.A) - 1,
-            "nb": [len(b) for b in self.B],
-            "nc": len(self.C) - 1,
-            "nd": len(self.D) - 1,
-            "nf": [len(f) - 1 for f in self.F],
-            "nk": list(self.nk),
-        }
+        return self.poly_orders.to_dict()
 
     def parameter_vector(self) -> np.ndarray:
         """Free parameters in the documented order."""
         parts = [self.A[1:], *self.B, self.C[1:], self.D[1:], *(f[1:] for f in self.F)]
         return np.concatenate([np.asarray(p, dtype=float) for p in parts])
+
+    @classmethod
+    def from_parameters(cls, theta: np.ndarray, orders: PolyOrders) -> PolyBlock:
+        """The block of the given orders whose free parameters are `theta`.
+
+        Parameters
+        ----------
+        theta : ndarray
+            Parameters in the documented order ``a, b_j, c, d, f_j``.
+        orders : PolyOrders
+            Orders and delays of the block.
+
+        Returns
+        -------
+        PolyBlock
+            Coefficient arrays copied from `theta`.
+
+        Raises
+        ------
+        ValueError
+            `theta` does not have ``orders.n_params`` entries.
+        """
+        theta = np.asarray(theta, dtype=float)
+        if theta.size != orders.n_params:
+            raise ValueError(
+                f"parameter vector has {theta.size} entries, the block needs {orders.n_params}"
+            )
+        pos = 0
+
+        def take(n: int) -> np.ndarray:
+            nonlocal pos
+            out = theta[pos : pos + n].copy()
+            pos += n
+            return out
+
+        one = np.ones(1)
+        a = np.concatenate([one, take(orders.na)])
+        b = [take(n) for n in orders.nb]
+        c = np.concatenate([one, take(orders.nc)])
+        d = np.concatenate([one, take(orders.nd)])
+        f = [np.concatenate([one, take(n)]) for n in orders.nf]
+        return cls(a, b, c, d, f, list(orders.nk))
+
+    def with_parameters(self, theta: np.ndarray) -> PolyBlock:
+        """A copy of the block (same orders and delays) with the free parameters `theta`."""
+        return PolyBlock.from_parameters(theta, self.poly_orders)
 
     def parameter_names(self, output: int = 0, n_outputs: int = 1) -> list[str]:
         """Names like ``a1``, ``b1_2`` (input 1, coefficient 2), ``c1``; output prefix if MIMO."""
@@ -80,12 +181,18 @@ class PolyBlock:
     def transfer(self, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Input ``j`` to the output as (num, den) in ``q^-1``, delay included in num."""
         num = np.concatenate([np.zeros(self.nk[j]), self.B[j]])
-        den = np.polymul(self.A, self.F[j])
-        return _trim_pair(num, den)
+        return num, np.polymul(self.A, self.F[j])
 
-    def noise_transfer(self) -> tuple[np.ndarray, np.ndarray]:
-        """The noise filter ``C / (A D)`` as (num, den) in ``q^-1``."""
-        return _trim_pair(self.C.copy(), np.polymul(self.A, self.D))
+    def transfer_z(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Input ``j`` to the output as (num, den) in descending powers of ``z``, same length.
+
+        A polynomial in ``q^-1`` of degree ``n`` times ``z^n`` is the same coefficients in
+        descending powers of ``z``; padding the shorter one with trailing zeros gives both the
+        common degree.
+        """
+        num, den = self.transfer(j)
+        n = max(len(num), len(den))
+        return np.pad(num, (0, n - len(num))), np.pad(den, (0, n - len(den)))
 
     def to_dict(self) -> dict:
         """Plain form for the model artifact."""
@@ -123,6 +230,22 @@ class StateSpaceBlock:
         if self.K is not None:
             self.K = np.asarray(self.K, dtype=float).reshape(n, self.C.shape[0])
 
+    def predictor(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The one-step (Kalman) predictor as a system driven by ``[u, y]``.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(A - K C, [B - K D, K], C, [D, 0])``: its output is ``y_hat(t|t-1)`` (``K = 0``
+            when the model has no Kalman gain).
+        """
+        ny = self.C.shape[0]
+        k = np.zeros((self.A.shape[0], ny)) if self.K is None else self.K
+        a = self.A - k @ self.C
+        b = np.hstack([self.B - k @ self.D, k])
+        d = np.hstack([self.D, np.zeros((ny, ny))])
+        return a, b, self.C, d
+
     def to_dict(self) -> dict:
         """Plain form for the model artifact."""
         return {"A": self.A, "B": self.B, "C": self.C, "D": self.D, "K": self.K}
@@ -140,7 +263,8 @@ class Model:
     Parameters
     ----------
     structure : str
-        One of ``MODEL_STRUCTURES``.
+        ``"arx"``, ``"armax"``, ``"oe"``, ``"bj"``, ``"poly"``, ``"iv"``, ``"rls"`` (polynomial)
+        or ``"ss"`` (state space).
     ts : float
         Sample time in seconds.
     inputs, outputs : list of Channel
@@ -214,8 +338,7 @@ class Model:
     def transfer(self, i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
         """Input ``j`` to output ``i`` as (num, den) in ``z`` (descending powers, same length)."""
         if self.poly is not None:
-            num, den = self.poly[i].transfer(j)
-            return _qinv_to_z(num, den)
+            return self.poly[i].transfer_z(j)
         from scipy import signal
 
         num, den = signal.ss2tf(self.ss.A, self.ss.B, self.ss.C, self.ss.D, input=j)
@@ -306,16 +429,6 @@ class Model:
             raise InputDataError(
                 f"{source}: malformed model ({type(exc).__name__}: {exc})"
             ) from exc
-
-
-def _trim_pair(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(num, dtype=float), np.asarray(den, dtype=float)
-
-
-def _qinv_to_z(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients in q^-1 to descending powers of z, padded to equal length."""
-    n = max(len(num), len(den))
-    return np.pad(num, (0, n - len(num))), np.pad(den, (0, n - len(den)))
 
 
 def _pairs(values: np.ndarray) -> list[list[float]]:

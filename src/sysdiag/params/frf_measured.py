@@ -13,10 +13,14 @@ import numpy as np
 
 from sysdiag.errors import ConfigError, EstimationError, InputDataError, SysdiagError
 from sysdiag.model.delta import Z95
-from sysdiag.params.frf_reading import damping_from_peak_ratio
+from sysdiag.params.frf_reading import (
+    SDOF_NAMES,
+    damping_from_peak,
+    sdof_values,
+    velocity_parameters,
+)
 from sysdiag.params.result import PhysicalParameters
 
-SDOF_NAMES = ("m", "k", "c", "fn_hz", "zeta", "wn_rad_s", "compliance")
 SI_UNITS = dict(zip(SDOF_NAMES, ("kg", "N/m", "N s/m", "Hz", "", "rad/s", "m/N"), strict=True))
 #: Output-unit suffixes of a frf column name that tell the measured quantity.
 UNIT_QUANTITY = (("_m_s2", "acceleration"), ("_m_s", "velocity"), ("_m", "displacement"))
@@ -130,15 +134,14 @@ def read_frf_sdof(f, h, quantity: str, relation: str = "exact") -> tuple[np.ndar
         Frequencies in Hz, increasing.
     h : ndarray of complex, shape (n,)
         The frf of one channel pair.
-    quantity : {"displacement", "velocity", "acceleration"}
-    relation : {"exact", "approximate"}
-        Peak-ratio to damping-ratio relation.
+    quantity, relation : str
+        As for :func:`~sysdiag.params.frf_reading.frf_reading`.
 
     Returns
     -------
-    values : ndarray
-        ``m, k, c, fn_hz, zeta, wn_rad_s, compliance`` (``nan`` where a reading is missing).
-    readings : dict
+    values, readings
+        As for :func:`~sysdiag.params.frf_reading.frf_reading`; the readings add the band of
+        the static level or mass line (``G0_band_hz``, ``Ginf_band_hz``).
     """
     mag = np.abs(h)
     f_pk, g_pk = _peak(f, mag)
@@ -148,13 +151,10 @@ def read_frf_sdof(f, h, quantity: str, relation: str = "exact") -> tuple[np.ndar
     read["phase_crossing_deg"] = CROSSING_DEG[quantity]
     with np.errstate(all="ignore"):
         if quantity == "velocity":
-            c = 1 / g_pk
             f1, f2 = _half_power(f, mag, f_pk, g_pk)
             read["f_half_power_hz"] = [f1, f2]
-            m = c / (2 * math.pi * (f2 - f1))
-            k = m * wn**2
-            zeta = c / (2 * math.sqrt(k * m))
-            return np.array([m, k, c, fn, zeta, wn, 1 / k], dtype=float), read
+            m, k, c, zeta = velocity_parameters(g_pk, f1, f2, wn)
+            return sdof_values(m, k, c, fn, zeta, wn), read
         disp = quantity == "displacement"
         sel = f <= STATIC_FRACTION * fn if disp else f >= MASS_LINE_FACTOR * fn
         sel = sel if np.any(sel) else f == (f[0] if disp else f[-1])
@@ -164,10 +164,8 @@ def read_frf_sdof(f, h, quantity: str, relation: str = "exact") -> tuple[np.ndar
         read[f"{key}_dB"], read[f"{key}_band_hz"] = 20 * math.log10(g), [f[sel][0], f[sel][-1]]
         k = 1 / g if disp else wn**2 / g
         m = k / wn**2
-        read["peak_ratio"] = g_pk / g
-        zeta = damping_from_peak_ratio(read["peak_ratio"], relation)
-        c = 2 * zeta * math.sqrt(k * m)
-    return np.array([m, k, c, fn, zeta, wn, 1 / k], dtype=float), read
+        zeta, c = damping_from_peak(read, g_pk, g, k, m, relation)
+    return sdof_values(m, k, c, fn, zeta, wn), read
 
 
 def _monte_carlo(fr, ep, h, sel, quantity) -> np.ndarray:

@@ -18,6 +18,8 @@ FRF_GRID_POINTS = 20000
 FRF_GRID_LOW = 1e-5
 #: Relative x-tolerance of the refined readings (peak, phase crossing, half power).
 READ_XTOL = 1e-12
+#: The values of an SDOF template, in order.
+SDOF_NAMES = ("m", "k", "c", "fn_hz", "zeta", "wn_rad_s", "compliance")
 
 
 def stiffness_from_static_db(g0_db: float) -> float:
@@ -46,6 +48,33 @@ def damping_from_peak_ratio(q: float, relation: str = "exact") -> float:
     if q <= 1.0:
         return math.nan
     return math.sqrt((1.0 - math.sqrt(1.0 - 1.0 / q**2)) / 2.0)
+
+
+def damping_from_peak(
+    read: dict, g_peak: float, g_ref: float, k: float, m: float, relation: str
+) -> tuple[float, float]:
+    """``(zeta, c)`` from the peak ratio ``Q = g_peak / g_ref``, recorded as ``peak_ratio``.
+
+    ``zeta`` is :func:`damping_from_peak_ratio`'s and ``c = 2 zeta sqrt(k m)``; ``g_ref`` is the
+    static level (displacement) or the mass line (acceleration).
+    """
+    read["peak_ratio"] = g_peak / g_ref
+    zeta = damping_from_peak_ratio(read["peak_ratio"], relation)
+    return zeta, 2.0 * zeta * math.sqrt(k * m)
+
+
+def velocity_parameters(g_peak: float, f1: float, f2: float, wn: float) -> tuple[float, ...]:
+    """``(m, k, c, zeta)`` of a velocity frf: ``c = 1 / |G_peak|``, half-power bandwidth
+    ``f2 - f1 = c / (2 pi m)``, ``k = m wn^2``, ``zeta = c / (2 sqrt(k m))``."""
+    c = 1.0 / g_peak
+    m = c / (2 * np.pi * (f2 - f1))
+    k = m * wn**2
+    return m, k, c, c / (2.0 * math.sqrt(k * m))
+
+
+def sdof_values(m, k, c, fn, zeta, wn) -> np.ndarray:
+    """The :data:`SDOF_NAMES` values as an array (the compliance is ``1 / k``)."""
+    return np.array([m, k, c, fn, zeta, wn, 1.0 / k], dtype=float)
 
 
 def _frf(num: np.ndarray, den: np.ndarray, f_hz, ts: float) -> np.ndarray:
@@ -142,23 +171,15 @@ def frf_reading(num, den, ts: float, quantity: str, relation: str) -> tuple[np.n
         read["G0_dB"] = 20.0 * math.log10(g0)
         k = stiffness_from_static_db(read["G0_dB"])
         m = k / wn**2
-        read["peak_ratio"] = g_pk / g0
-        zeta = damping_from_peak_ratio(read["peak_ratio"], relation)
-        c = 2.0 * zeta * math.sqrt(k * m)
+        zeta, c = damping_from_peak(read, g_pk, g0, k, m, relation)
     elif quantity == "acceleration":
         ginf = float(abs(np.polyval(num, -1.0) / np.polyval(den, -1.0)))  # at Nyquist
         read["Ginf_dB"] = 20.0 * math.log10(ginf)
         m = 10.0 ** (-read["Ginf_dB"] / 20.0)
         k = m * wn**2
-        read["peak_ratio"] = g_pk / ginf
-        zeta = damping_from_peak_ratio(read["peak_ratio"], relation)
-        c = 2.0 * zeta * math.sqrt(k * m)
+        zeta, c = damping_from_peak(read, g_pk, ginf, k, m, relation)
     else:
-        c = 1.0 / g_pk
         f1, f2 = _half_power(num, den, ts, grid, f_pk, g_pk)
         read["f_half_power_hz"] = [f1, f2]
-        m = c / (2 * np.pi * (f2 - f1))
-        k = m * wn**2
-        zeta = c / (2.0 * math.sqrt(k * m))
-    vals = np.array([m, k, c, fn, zeta, wn, 1.0 / k])
-    return vals, read
+        m, k, c, zeta = velocity_parameters(g_pk, f1, f2, wn)
+    return sdof_values(m, k, c, fn, zeta, wn), read

@@ -46,9 +46,11 @@ import numpy as np
 
 from sysdiag.errors import EstimationError, InputDataError
 from sysdiag.model.delta import Z95, delta_method
+from sysdiag.model.poles import continuous_poles
 from sysdiag.model.types import Model
 from sysdiag.params.bootstrap import bootstrap_intervals
 from sysdiag.params.frf_reading import (
+    SDOF_NAMES,
     damping_from_peak_ratio,
     frf_reading,
     stiffness_from_static_db,
@@ -64,8 +66,6 @@ SDOF_METHODS = ("model", "frf-reading")
 COMPLEX_TOL = 1e-7
 #: Modes above this fraction of the sampling frequency are flagged as under-sampled.
 UNDERSAMPLED_FRACTION = 0.25
-
-_PHYS_ORDER = ("m", "k", "c", "fn_hz", "zeta", "wn_rad_s", "compliance")
 
 
 def _units(model: Model, quantity: str, i: int, j: int) -> tuple[dict, list[str]]:
@@ -154,7 +154,9 @@ def _impulse_first(num: np.ndarray, den: np.ndarray) -> float:
 
 
 def _sdof_from_pole(num, den, p: complex, ts: float, quantity: str) -> np.ndarray:
-    s = np.log(p) / ts
+    s = continuous_poles(p, ts)
+    # |s| by the scalar abs (hypot), not pole_modes' np.abs: the two differ in the last bit,
+    # which the delta method's finite differences would carry into the intervals.
     wn, sigma, wd = abs(s), -s.real, s.imag
     zeta = sigma / wn
     if quantity == "displacement":
@@ -262,10 +264,10 @@ def sdof_from_model(
         label += f" ({peak_relation} peak relation)"
     out = PhysicalParameters(template="sdof")
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None)) if cov is not None else [None] * 7
-    for name, v, sd in zip(_PHYS_ORDER, values, std, strict=True):
+    for name, v, sd in zip(SDOF_NAMES, values, std, strict=True):
         out.add(name, v, units[name], sd, label)
     out.checks = checks + notes + _sdof_checks(out, model, p0, n_poles, input, cov is None)
-    s = np.log(p0) / model.ts
+    s = continuous_poles(p0, model.ts)
     out.info = {
         "quantity": quantity,
         "method": method,

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 
-from sysdiag.data import IOData
+from sysdiag.data import IOData, check_records
 from sysdiag.errors import ConfigError, EstimationError, InputDataError
 from sysdiag.model.delta import Z95
 from sysdiag.params.result import PhysicalParameters
@@ -66,14 +66,22 @@ VELOCITY_QUANTITIES = ("velocity", "angular_velocity")
 
 
 def as_records(data: IOData | list[IOData]) -> list[IOData]:
-    """One record or several as a list, checked for equal channels and sample time."""
+    """One record or several as a list, checked for equal channels and sample time.
+
+    The channel counts and sample times are checked by :func:`sysdiag.data.check_records`
+    (records numbered from 1); the templates find channels by name, so the names must agree too.
+    """
     recs = [data] if isinstance(data, IOData) else list(data)
     if not recs:
         raise InputDataError("no data records given")
+    check_records(recs)
     names = [c.name for c in recs[0].channels]
-    for r in recs[1:]:
-        if [c.name for c in r.channels] != names or r.ts != recs[0].ts:
-            raise InputDataError("all records must have the same channels and sample time")
+    for k, r in enumerate(recs[1:], 2):
+        if [c.name for c in r.channels] != names:
+            raise InputDataError(
+                f"record {k}: channels {', '.join(c.name for c in r.channels)} differ from "
+                f"record 1's {', '.join(names)}"
+            )
     return recs
 
 

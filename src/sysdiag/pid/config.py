@@ -1,6 +1,6 @@
 """The ``pid:`` config section: the plant (when no model is given), tuning and actuator.
 
-The plant is any plant of :mod:`sysdiag.plants.simulate` (``sdof``, ``tf``, ``ss``,
+The plant is any plant of :mod:`sysdiag.plants.config` (``sdof``, ``tf``, ``ss``,
 ``polynomial``) or a
 ``gimbal``: the servo-driven nozzle of the ICCMS 2012 paper (:mod:`sysdiag.pid.plant`)::
 
@@ -24,7 +24,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from sysdiag.config.base import StrictModel
-from sysdiag.plants.simulate import (
+from sysdiag.plants.config import (
     PolynomialPlant,
     SdofPlant,
     StateSpacePlant,

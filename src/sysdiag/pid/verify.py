@@ -140,9 +140,21 @@ def closed_loop_model(plant: LoopPlant, pid: Pid):
     )
 
 
-def shaped_setpoints(plant: LoopPlant, pid: Pid, cfg, n: int) -> tuple[dict, dict]:
+def shaped_setpoints(plant: LoopPlant, pid: Pid, pc, sc, n: int) -> tuple[dict, dict]:
     """Every ``shape.shapers`` entry designed for the closed loop's modes, its shaped setpoint
-    step run through the loop with limits (module docstring of :mod:`sysdiag.pipeline.pid`).
+    step run through the loop with limits (module docstring of :mod:`sysdiag.pid.design`).
+
+    Parameters
+    ----------
+    plant : LoopPlant
+    pid : Pid
+        The chosen tuning.
+    pc : PidConfig
+        The ``pid`` section (setpoint, settling tolerance).
+    sc : ShapeConfig
+        The ``shape`` section (the shapers, their tolerances).
+    n : int
+        Simulated samples.
 
     Returns
     -------
@@ -150,18 +162,17 @@ def shaped_setpoints(plant: LoopPlant, pid: Pid, cfg, n: int) -> tuple[dict, dic
         Per shaper (and ``unshaped``): step metrics, added move time and the residual
         vibration of its target modes in percent of the unshaped step's; the runs.
     """
-    from sysdiag.pipeline.shape import model_plant
     from sysdiag.shaping.design import design
     from sysdiag.shaping.evaluate import move_window, residual_ratio
+    from sysdiag.shaping.simulation import model_plant
 
-    sc = cfg.shape
     cl = model_plant(closed_loop_model(plant, pid))
-    r = np.full(n, cfg.pid.setpoint)
+    r = np.full(n, pc.setpoint)
     r[0] = 0.0  # the step is at k = 1 so the shaper sees it from rest
     base = simulate_loop(plant, pid, r)
     runs, out = {"unshaped": base}, {"modes": [m.to_dict() for m in cl.modes], "shapers": {}}
     end_u = move_window(r, sc.move_tol)[1]
-    out["unshaped"] = step_metrics(base.t, base.y, cfg.pid.setpoint, cfg.pid.settle_tol)
+    out["unshaped"] = step_metrics(base.t, base.y, pc.setpoint, pc.settle_tol)
     for i, spec in enumerate(sc.shapers):
         sh = design(spec, cl.modes, plant.ts, sc.mode_tol, f"shape.shapers[{i}]")
         rs = sh.apply(r)
@@ -173,7 +184,7 @@ def shaped_setpoints(plant: LoopPlant, pid: Pid, cfg, n: int) -> tuple[dict, dic
             for m in sh.modes
         }
         out["shapers"][sh.label] = {
-            "step": step_metrics(run.t, run.y, cfg.pid.setpoint, cfg.pid.settle_tol),
+            "step": step_metrics(run.t, run.y, pc.setpoint, pc.settle_tol),
             "added_move_time_s": (move_window(rs, sc.move_tol)[1] - end_u) * plant.ts,
             "residual_pct": res,
             "targets": [m.to_dict() for m in sh.modes],

@@ -18,7 +18,7 @@ from sysdiag.artifacts.atomic import check_output_path
 from sysdiag.artifacts.dataset import DatasetWriter, dataset_format, write_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.config.schema import SysdiagConfig, dump_section
-from sysdiag.data import Channel, IOData
+from sysdiag.data import Channel, IOData, format_ts_pair, same_ts
 from sysdiag.errors import ConfigError
 
 ProgressFn = Callable[[int, int | None], None]
@@ -86,7 +86,7 @@ def run_acquire(
     if experiment:
         section["experiment"] = experiment
     section["acquire"].pop("experiments", None)
-    inputs = [config_path] if config_path else []
+    inputs = [config_path]
     if acq.source in ("simulate", "signal"):
         data = _generate(cfg, acq)
         env = make_envelope("dataset", inputs, section, acq.seed)
@@ -112,9 +112,10 @@ def _sample_time(cfg: SysdiagConfig, acq: AcquireConfig) -> float:
         ts = plant_ts
     if ts is None:
         raise ConfigError("system.ts: a sample time is needed to generate or simulate data")
-    if plant_ts is not None and abs(plant_ts - ts) > 1e-12 * ts:
+    if plant_ts is not None and not same_ts(plant_ts, ts):
+        plant_text, system_text = format_ts_pair(plant_ts, ts)
         raise ConfigError(
-            f"acquire.plant.ts: {plant_ts} differs from system.ts {ts}",
+            f"acquire.plant.ts: {plant_text} differs from system.ts {system_text}",
             hint="a discrete plant is simulated at its own sample time",
         )
     return float(ts)

@@ -9,8 +9,8 @@ Outputs of one run (all written atomically and together: a failure leaves none o
   (the Welch bins for h1/h2/hv, the FFT bins for etfe, the model grid for spa, the excited bins
   for periodic), with coherence and random-error band (frf artifact, ``role: data``). Each
   file names the other in its ``companion`` header field;
-* the Bode plot(s): the given file for one channel pair, one file per pair otherwise, named
-  ``<stem>_<output>-<input><suffix>``.
+* the Bode plot(s) in the ``--plot`` folder (created when they are written): ``bode.png``
+  (or ``.svg``) for one channel pair, one file ``bode_<output>-<input>.png`` per pair otherwise.
 
 Per channel pair the summary reports the model's peak (refined between grid points by bounded
 minimisation on the model itself), its DC gain (the response at 0 Hz), its modes (complex pole
@@ -22,21 +22,25 @@ of the pair's output (multiple coherence above ``bode.coherence_threshold`` over
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
-from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from sysdiag.artifacts.atomic import atomic_output, check_output_path
+from sysdiag.artifacts.atomic import (
+    check_output_path,
+    check_plot_folder,
+    text_writer,
+    write_all,
+)
 from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
-from sysdiag.artifacts.frf_io import format_frf_csv
+from sysdiag.artifacts.frf_io import check_frf_path, format_frf_csv
 from sysdiag.artifacts.model_io import read_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
-from sysdiag.data import IOData
+from sysdiag.data import IOData, format_ts_pair, same_ts
 from sysdiag.errors import ConfigError, EstimationError, InputDataError, OutputPathError
 from sysdiag.frequency import (
     FrequencyResponse,
@@ -47,100 +51,22 @@ from sysdiag.frequency import (
     spectral_estimate,
 )
 from sysdiag.frequency.config import BodeConfig
+from sysdiag.frequency.peaks import data_peak, model_dc_gain, model_modes, model_peak
 from sysdiag.model.types import Model
+from sysdiag.plotting.common import FORMATS as PLOT_FORMATS
 
-#: Relative tolerance of the refined model peak frequency.
-PEAK_XTOL = 1e-10
-#: A pole ``z`` belongs to a complex pair when ``Im z`` exceeds this (relative to ``|z|``).
-COMPLEX_POLE_TOL = 1e-9
-#: Relative tolerance on equal sample times of the model and a dataset.
-TS_RTOL = 1e-9
-PLOT_SUFFIXES = {".png": "png", ".svg": "svg"}
+#: File name (without suffix) of the Bode plot in the ``--plot`` folder; a MIMO model gets
+#: ``<stem>_<output>-<input>`` per channel pair.
+PLOT_STEM = "bode"
 DATA_SUFFIX = "_data"
 
 
-@dataclass(frozen=True)
-class Mode:
-    """A mode of the model: a complex pole pair.
-
-    Parameters
-    ----------
-    fn_hz : float
-        Natural frequency ``|s| / (2 pi)``.
-    zeta : float
-        Damping ratio ``-Re(s) / |s|``.
-    pole : complex
-        The discrete pole ``z`` with positive imaginary part.
-    """
-
-    fn_hz: float
-    zeta: float
-    pole: complex
-
-    def to_dict(self) -> dict:
-        """JSON-ready form."""
-        return {"fn_hz": self.fn_hz, "zeta": self.zeta, "pole": [self.pole.real, self.pole.imag]}
-
-
-def model_modes(model: Model, i: int, j: int) -> list[Mode]:
-    """The modes of channel pair ``(i, j)`` from :meth:`Model.poles_zeros`, by frequency."""
-    key = f"{model.outputs[i].name}/{model.inputs[j].name}"
-    poles = [complex(re_, im) for re_, im in model.poles_zeros()[key]["poles"]]
-    modes = []
-    for z in poles:
-        if z.imag <= COMPLEX_POLE_TOL * abs(z):
-            continue
-        s = np.log(z) / model.ts
-        modes.append(Mode(float(abs(s) / (2 * np.pi)), float(-s.real / abs(s)), z))
-    return sorted(modes, key=lambda m: m.fn_hz)
-
-
-def _response_at(model: Model, freq_hz) -> np.ndarray:
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return model_frequency_response(model, np.atleast_1d(freq_hz), band=None).response
-
-
-def model_peak(model: Model, fr: FrequencyResponse, i: int, j: int) -> tuple[float, float]:
-    """``(f_hz, mag_db)`` of the largest magnitude of pair ``(i, j)``, refined on the model."""
-    from scipy.optimize import minimize_scalar
-
-    mag = np.abs(fr.response[:, i, j])
-    if not np.any(np.isfinite(mag)):
-        return float("nan"), float("nan")
-    k = int(np.nanargmax(mag))
-    f = fr.freq_hz
-    lo, hi = f[max(k - 1, 0)], f[min(k + 1, f.size - 1)]
-    best_f, best = float(f[k]), float(mag[k])
-    if hi > lo:
-        res = minimize_scalar(
-            lambda x: -abs(_response_at(model, x)[0, i, j]),
-            bounds=(lo, hi),
-            method="bounded",
-            options={"xatol": PEAK_XTOL * hi},
-        )
-        if np.isfinite(res.fun) and -res.fun > best:
-            best_f, best = float(res.x), float(-res.fun)
-    return best_f, float(20 * np.log10(best)) if best > 0 else float("-inf")
-
-
-def data_peak(fr: FrequencyResponse, i: int, j: int, bands) -> tuple[float, float]:
-    """``(f_hz, mag_db)`` of the largest estimated magnitude, within the coherent bands if any."""
-    mag = fr.magnitude_db()[:, i, j]
-    mask = np.isfinite(mag)
-    if bands:
-        inside = np.zeros_like(mask)
-        for lo, hi in bands:
-            inside |= (fr.freq_hz >= lo) & (fr.freq_hz <= hi)
-        if np.any(inside & mask):
-            mask &= inside
-    if not np.any(mask):
-        return float("nan"), float("nan")
-    k = int(np.flatnonzero(mask)[np.argmax(mag[mask])])
-    return float(fr.freq_hz[k]), float(mag[k])
-
-
 def check_channels(model: Model, data: IOData, path) -> list[str]:
-    """Refuse a dataset whose channels differ from the model's; warn on another sample time."""
+    """Refuse a dataset whose channels differ from the model's; warn on another sample time.
+
+    The sample times are compared with :func:`sysdiag.data.same_ts`; a dataset at another rate
+    is still estimated (on its own frequencies), so it is a warning, not an error.
+    """
     m_in, m_out = [c.column for c in model.inputs], [c.column for c in model.outputs]
     d_in, d_out = [c.column for c in data.inputs], [c.column for c in data.outputs]
     if (m_in, m_out) != (d_in, d_out):
@@ -150,8 +76,9 @@ def check_channels(model: Model, data: IOData, path) -> list[str]:
             f"{', '.join(m_in) or 'none'}; outputs {', '.join(m_out) or 'none'})",
             hint="give datasets recorded on the model's channels",
         )
-    if not np.isclose(data.ts, model.ts, rtol=TS_RTOL, atol=0.0):
-        return [f"{path}: sample time {data.ts:g} s differs from the model's {model.ts:g} s"]
+    if not same_ts(data.ts, model.ts):
+        mine, theirs = format_ts_pair(data.ts, model.ts)
+        return [f"{path}: sample time {mine} s differs from the model's {theirs} s"]
     return []
 
 
@@ -185,19 +112,45 @@ def data_estimate(datas: list[IOData], bcfg: BodeConfig, grid: np.ndarray) -> Fr
     )
 
 
-def plot_paths(plot_path, model: Model) -> list[tuple[int, int, Path]]:
-    """``(i, j, path)`` of every plot: the given path for one pair, one file per pair else."""
-    p = Path(plot_path)
-    if p.suffix.lower() not in PLOT_SUFFIXES:
-        raise OutputPathError(f"{p}: a plot is written as .png or .svg")
+def plot_paths(plot_dir, model: Model, fmt: str = "png") -> list[tuple[int, int, Path]]:
+    """Where the Bode plots of ``model`` go in the folder ``plot_dir``.
+
+    Parameters
+    ----------
+    plot_dir : path-like
+        The ``--plot`` folder.
+    model : Model
+        The model; one plot per channel pair.
+    fmt : str
+        File format, one of :data:`PLOT_FORMATS`; also the file suffix.
+
+    Returns
+    -------
+    list of (int, int, Path)
+        ``(output index, input index, path)``: ``bode.<fmt>`` for one channel pair,
+        ``bode_<output>-<input>.<fmt>`` per pair otherwise.
+
+    Raises
+    ------
+    OutputPathError
+        If ``fmt`` is not a plot format.
+    """
+    _check_plot_format(fmt)
+    folder = Path(plot_dir)
     if model.n_inputs == 1 and model.n_outputs == 1:
-        return [(0, 0, p)]
+        return [(0, 0, folder / f"{PLOT_STEM}.{fmt}")]
     out = []
     for i, oc in enumerate(model.outputs):
         for j, ic in enumerate(model.inputs):
             tag = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{oc.name}-{ic.name}")
-            out.append((i, j, p.with_name(f"{p.stem}_{tag}{p.suffix}")))
+            out.append((i, j, folder / f"{PLOT_STEM}_{tag}.{fmt}"))
     return out
+
+
+def _check_plot_format(fmt: str) -> None:
+    if fmt not in PLOT_FORMATS:
+        formats = ", ".join(PLOT_FORMATS)
+        raise OutputPathError(f"plot format '{fmt}': a plot is written as {formats}")
 
 
 def data_path_for(out_path) -> Path:
@@ -217,12 +170,8 @@ def _bands(fr: FrequencyResponse | None, bcfg: BodeConfig, i: int) -> tuple[list
 
 
 def _pair_summary(model, fr, dfr, i, j, bands, reason) -> dict:
-    # At z = 1 the response of a real-coefficient model is real: the DC gain keeps its sign.
-    dc = complex(_response_at(model, 0.0)[0, i, j])
-    dc_gain = dc.real
+    dc_gain, dc_db = model_dc_gain(model, i, j)
     peak_f, peak_db = model_peak(model, fr, i, j)
-    with np.errstate(divide="ignore"):
-        dc_db = float(20 * np.log10(abs(dc))) if np.isfinite(dc) else float("inf")
     summary = {
         "output": fr.outputs[i],
         "input": fr.inputs[j],
@@ -252,16 +201,24 @@ def _pair_summary(model, fr, dfr, i, j, bands, reason) -> dict:
     return summary
 
 
-def _checked_outputs(out_path, data_given: bool, plot_path) -> None:
-    check_output_path(out_path)
-    if Path(out_path).suffix.lower() != ".csv":
-        raise OutputPathError(f"{out_path}: a frequency response is written as .csv")
+def _checked_outputs(out_path, data_given: bool, plot_dir, plot_format: str) -> None:
+    check_frf_path(out_path)
     if data_given:
         check_output_path(data_path_for(out_path))
-    if plot_path is not None:
-        check_output_path(plot_path)
-        if Path(plot_path).suffix.lower() not in PLOT_SUFFIXES:
-            raise OutputPathError(f"{plot_path}: a plot is written as .png or .svg")
+    if plot_dir is not None:
+        check_plot_folder(plot_dir)
+        _check_plot_format(plot_format)
+
+
+def _checked_plots(plot_dir, plot_format: str, model: Model) -> list[tuple[int, int, Path]]:
+    """The plots to write; in a folder that exists already, none of them may be a folder."""
+    if plot_dir is None:
+        return []
+    plots = plot_paths(plot_dir, model, plot_format)
+    if Path(plot_dir).is_dir():
+        for _, _, path in plots:
+            check_output_path(path)
+    return plots
 
 
 def run_bode(
@@ -269,7 +226,8 @@ def run_bode(
     model_path: str | os.PathLike,
     out_path: str | os.PathLike,
     data_paths: list[str | os.PathLike] | tuple = (),
-    plot_path: str | os.PathLike | None = None,
+    plot_dir: str | os.PathLike | None = None,
+    plot_format: str = "png",
     require_coherence: bool = False,
 ) -> dict:
     """Compute the model's (and the data's) frequency response and write the artifacts.
@@ -284,9 +242,10 @@ def run_bode(
         frf artifact of the model (.csv); the data estimate goes to :func:`data_path_for`.
     data_paths : list of path-like, optional
         Dataset artifacts with the model's channels, averaged into one estimate.
-    plot_path : path-like, optional
-        Bode plot (.png or .svg); one file per channel pair for several pairs
-        (:func:`plot_paths`).
+    plot_dir : path-like, optional
+        Folder for the Bode plots (:func:`plot_paths`), created when they are written.
+    plot_format : str
+        File format of the plots, one of :data:`PLOT_FORMATS`.
     require_coherence : bool
         Raise instead of warning when a pair's output has no coherent band.
 
@@ -306,11 +265,9 @@ def run_bode(
         No coherent band with ``require_coherence``, or a failed estimate (exit 3).
     """
     bcfg = cfg.bode
-    _checked_outputs(out_path, bool(data_paths), plot_path)
+    _checked_outputs(out_path, bool(data_paths), plot_dir, plot_format)
     model, _ = read_model(model_path)
-    plots = plot_paths(plot_path, model) if plot_path is not None else []
-    for _, _, p in plots:
-        check_output_path(p)
+    plots = _checked_plots(plot_dir, plot_format, model)
     warnings: list[str] = []
     datas = [read_dataset(p) for p in data_paths]
     for p, d in zip(data_paths, datas, strict=True):
@@ -360,19 +317,21 @@ def run_bode(
 
 
 def _write_outputs(out_path, fr, dfr, envelope, plots, model, bands_of, bcfg) -> dict:
-    """Write every output to a temporary file first; rename them all only if all succeed."""
+    """Write the frf artifact(s) and the plots, all of them or none (:func:`write_all`)."""
     data_path = data_path_for(out_path) if dfr is not None else None
-    texts = [(Path(out_path), format_frf_csv(fr, envelope, "model", _name(data_path)))]
+    outputs = [(out_path, text_writer(format_frf_csv(fr, envelope, "model", _name(data_path))))]
     if dfr is not None:
-        texts.append((data_path, format_frf_csv(dfr, envelope, "data", _name(out_path))))
-    with contextlib.ExitStack() as stack:
-        for path, text in texts:
-            tmp = stack.enter_context(atomic_output(path))
-            with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-        for i, j, path in plots:
-            tmp = stack.enter_context(atomic_output(path))
-            _render(tmp, PLOT_SUFFIXES[path.suffix.lower()], fr, dfr, model, i, j, bands_of, bcfg)
+        outputs.append(
+            (data_path, text_writer(format_frf_csv(dfr, envelope, "data", _name(out_path))))
+        )
+    for i, j, path in plots:
+        fmt = path.suffix.removeprefix(".")
+        render = partial(
+            _render, fmt=fmt, fr=fr, dfr=dfr, model=model, i=i, j=j, bands_of=bands_of, bcfg=bcfg
+        )
+        outputs.append((path, render))
+    plot_folder = plots[0][2].parent if plots else None
+    write_all(outputs, folder=plot_folder)
     return {
         "frf": Path(out_path).as_posix(),
         "frf_data": None if data_path is None else data_path.as_posix(),
@@ -381,7 +340,8 @@ def _write_outputs(out_path, fr, dfr, envelope, plots, model, bands_of, bcfg) ->
 
 
 def _render(tmp, fmt, fr, dfr, model, i, j, bands_of, bcfg) -> None:
-    from sysdiag.plotting.bode import bode_figure, save_figure
+    from sysdiag.plotting.bode import bode_figure
+    from sysdiag.plotting.common import save_figure
 
     oc, ic = model.outputs[i], model.inputs[j]
     fig = bode_figure(

@@ -16,7 +16,12 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from sysdiag.artifacts.atomic import check_output_path, write_text_atomic
+from sysdiag.artifacts.atomic import (
+    JSON_SUFFIXES,
+    check_output_file,
+    check_plot_folder,
+    write_text_atomic,
+)
 from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
@@ -25,7 +30,7 @@ from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.diagnosis.config import DiagnoseConfig
 from sysdiag.diagnosis.diagnose import check_baseline, check_compatible, diagnose
 from sysdiag.diagnosis.param_change import refit_config
-from sysdiag.errors import OutputPathError, UsageError
+from sysdiag.errors import UsageError
 
 
 def _stem(path: str | os.PathLike, taken: set[str]) -> str:
@@ -38,16 +43,10 @@ def _stem(path: str | os.PathLike, taken: set[str]) -> str:
 
 
 def _checked_outputs(out_path, plot_dir, calibrate: bool) -> None:
-    check_output_path(out_path)
-    if Path(out_path).suffix.lower() != ".json":
-        kind = "calibrated model" if calibrate else "diagnosis"
-        raise OutputPathError(f"{out_path}: a {kind} is written as .json")
+    kind = "a calibrated model" if calibrate else "a diagnosis"
+    check_output_file(out_path, JSON_SUFFIXES, kind)
     if plot_dir is not None:
-        p = Path(plot_dir)
-        if p.exists() and not p.is_dir():
-            raise OutputPathError(f"{p}: --plot names a file, expected a folder")
-        if not p.parent.is_dir():
-            raise OutputPathError(f"{p}: folder '{p.parent}' does not exist")
+        check_plot_folder(plot_dir)
 
 
 def run_diagnose(
@@ -97,7 +96,7 @@ def run_diagnose(
     records = [(Path(p).as_posix(), read_dataset(p)) for p in data_paths]
     for name, data in records:
         check_compatible(model, data, icfg, name)
-    inputs = [*([config_path] if config_path else []), baseline_path, *data_paths]
+    inputs = [config_path, baseline_path, *data_paths]
     if calibrate:
         return _calibrate(model, envelope, records, dcfg, cfg, out_path, inputs)
     diag = diagnose(model, records, dcfg, envelope)

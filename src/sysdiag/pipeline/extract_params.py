@@ -8,7 +8,7 @@ The input's artifact kind decides what can be extracted (``TEMPLATES_BY_KIND``):
   stored;
 * a frf (``.csv``): ``lscf`` (PolyMAX stabilization chart,
   :func:`sysdiag.modal.analysis.lscf_fit`) or
-  ``sdof`` by reading the measured curve (:func:`read_frf_sdof`);
+  ``sdof`` by reading the measured curve (:func:`sysdiag.params.frf_measured.read_frf_sdof`);
 * a dataset (``.h5``/``.csv``): ``rigid_stage`` or ``linear`` time-domain templates.
 
 Choices written down here: a frf's band is ``extract_params.band_hz``, else the span of the
@@ -17,7 +17,8 @@ inside; none is exit 3), else all of a model's response. LSCF intervals are ``va
 spread`` over the stable orders (a stability measure, not a sampling interval); a frf reading's
 are the 2.5 / 97.5 percentiles of ``n_boot`` readings of the frf redrawn from its random-error
 band. The truth (``acquire.plant``) is the SDOF plant's m, k, c with fn, zeta derived, or the
-modal analysis of the plant discretised at the model's sample time.
+modal analysis of the plant discretised at the model's sample time
+(:mod:`sysdiag.params.truth`); the modal results are :mod:`sysdiag.params.modal`'s.
 
 The artifact: ``envelope`` (kind ``params``; the input and config files with sha256; the
 resolved ``extract_params`` section), ``input``, ``template``, ``parameters`` (``name -> {value,
@@ -27,38 +28,27 @@ unit, ci95, std, method}``), ``checks``, ``info`` and, as they apply, ``frf_read
 
 from __future__ import annotations
 
-import contextlib
-import math
 import os
-import shutil
 from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
-
-from sysdiag.artifacts.atomic import atomic_output, check_output_path, check_plot_folder
+from sysdiag.artifacts.atomic import (
+    CSV_SUFFIXES,
+    JSON_SUFFIXES,
+    check_output_file,
+    check_plot_folder,
+    text_writer,
+    write_all,
+)
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.data import Channel
-from sysdiag.errors import (
-    ConfigError,
-    EstimationError,
-    InputDataError,
-    OutputPathError,
-    SysdiagError,
-    UsageError,
-)
-from sysdiag.model.delta import delta_method
-from sysdiag.params.frf_measured import (
-    SDOF_NAMES,
-    frf_band,
-    frf_quantity,
-    frf_sdof_parameters,
-    with_path,
-)
+from sysdiag.errors import ConfigError, EstimationError, InputDataError, SysdiagError, UsageError
+from sysdiag.params.frf_measured import frf_band, frf_quantity, frf_sdof_parameters, with_path
 from sysdiag.params.result import PhysicalParameters
+from sysdiag.params.truth import plant_modal, sdof_comparison
 
 TEMPLATES_BY_KIND = {
     "model": ("sdof", "modal"),
@@ -79,16 +69,16 @@ def read_input(path: str | os.PathLike) -> tuple[str, object, dict]:
     p = Path(path)
     if not p.is_file():
         raise InputDataError(f"{p}: no such file")
-    if p.suffix.lower() == ".json":
+    if p.suffix.lower() in JSON_SUFFIXES:
         from sysdiag.artifacts.model_io import read_model
 
         return "model", *read_model(p)  # refuses other kinds by their envelope
-    if p.suffix.lower() == ".csv":
+    if p.suffix.lower() in CSV_SUFFIXES:
+        from sysdiag.artifacts.frf_io import CSV_MAGIC, read_frf
+
         with open(p, "rb") as fh:
             first = fh.readline().decode("utf-8", "replace").strip()
-        if first == "# sysdiag-frf":
-            from sysdiag.artifacts.frf_io import read_frf
-
+        if first == CSV_MAGIC:
             return "frf", *read_frf(p)
     from sysdiag.artifacts.dataset import DatasetReader
 
@@ -105,107 +95,12 @@ def _check_template(kind: str, template: str, path) -> None:
         )
 
 
-# --- truth --------------------------------------------------------------------------------------
-
-
-def sdof_truth(cfg: SysdiagConfig) -> dict | None:
-    """m, k, c of the config's SDOF plant with fn, zeta, wn and the compliance derived."""
-    plant = cfg.acquire.plant
-    if plant is None or getattr(plant, "type", None) != "sdof":
-        return None
-    m, k, c = float(plant.m), float(plant.k), float(plant.c)
-    wn = math.sqrt(k / m)
-    fn, zeta = wn / (2 * math.pi), c / (2 * math.sqrt(k * m))
-    values = dict(zip(SDOF_NAMES, (m, k, c, fn, zeta, wn, 1 / k), strict=True))
-    return {"source": "acquire.plant (sdof)", "output": plant.output, "values": values}
-
-
-def plant_modal(cfg: SysdiagConfig, like, ts: float) -> dict | None:
-    """Modal analysis of the config's plant discretised at ``ts`` (channels of ``like``)."""
-    if cfg.acquire.plant is None:
-        return None
-    from sysdiag.modal.analysis import modal_analysis
-    from sysdiag.model.types import Model, StateSpaceBlock
-    from sysdiag.plants.simulate import discretize
-
-    try:
-        d = discretize(cfg.acquire.plant, ts)
-        truth = Model("ss", ts, like.inputs, like.outputs, ss=StateSpaceBlock(d.A, d.B, d.C, d.D))
-        return modal_analysis(truth, uncertainty=False).to_dict()
-    except (SysdiagError, ValueError, IndexError):
-        return None  # a plant of other channels or sample time: no truth to compare with
-
-
-def _error_percent(params: dict, values: dict) -> dict:
-    return {
-        n: 100.0 * (p["value"] - values[n]) / values[n]
-        for n, p in params.items()
-        if n in values and values[n] and p["value"] is not None
-    }
-
-
 # --- model inputs -------------------------------------------------------------------------------
-
-
-def pole_zero_data(report) -> dict:
-    """Poles, zeros and non-minimum-phase flags per channel pair of a modal report."""
-    pairs = {}
-    for name, ch in report.channels.items():
-        poles = []
-        for m in ch.modes:
-            z = complex(*m["pole_z"])
-            poles += [z, z.conjugate()]
-        poles += [complex(p["pole_z"]) for p in ch.real_poles] + [0j] * ch.poles_at_origin
-        zeros = [complex(*z["zero_z"]) for z in ch.zeros]
-        nmp = [any(f.startswith("non-minimum") for f in z["flags"]) for z in ch.zeros]
-        pairs[name] = {
-            "poles": [[p.real, p.imag] for p in poles],
-            "zeros": [[z.real, z.imag] for z in zeros],
-            "non_minimum_phase": nmp,
-        }
-    return {"ts": report.ts, "pairs": pairs}
-
-
-def modal_parameters(model, report, i: int = 0, j: int = 0) -> PhysicalParameters:
-    """Modes (fn, zeta), real-pole time constants (delta-method std) and delay of one pair."""
-    ch = report.channels[f"{model.outputs[i].name}/{model.inputs[j].name}"]
-    out = PhysicalParameters(template="modal", checks=list(ch.flags))
-    label = "pole map s = ln(z) / ts"
-    for k, m in enumerate(ch.modes, 1):
-        out.add(f"mode{k}_fn_hz", m["freq_hz"], "Hz", m["freq_std_hz"], label)
-        out.add(f"mode{k}_zeta", m["damping_ratio"], "", m["damping_std"], label)
-    lags = [p for p in ch.real_poles if p["tau_s"] is not None]
-    nominal = np.array([p["pole_z"] for p in lags])
-
-    def taus(mdl) -> np.ndarray:
-        roots = np.roots(np.asarray(mdl.transfer(i, j)[1], dtype=float))
-        near = [roots[np.argmin(np.abs(roots - z))].real for z in nominal]
-        return np.array([model.ts / abs(math.log(abs(z))) for z in near])
-
-    if lags:
-        values, cov = delta_method(model, taus)
-        std = np.sqrt(np.clip(np.diag(cov), 0, None)) if cov is not None else [None] * len(lags)
-        for k, (v, s) in enumerate(zip(values, std, strict=True), 1):
-            out.add(f"pole{k}_tau_s", v, "s", s, "tau = ts / |ln z|")
-    out.add("delay_s", ch.delay_s, "s", None, "leading zero Markov parameters")
-    out.info = {"pair": ch.pair, "delay_samples": ch.delay_samples}
-    return out
-
-
-def _require_mode(model, report, ep, path) -> None:
-    name = f"{model.outputs[ep.output].name}/{model.inputs[ep.input].name}"
-    ch = report.channels.get(name)
-    if ch is not None and not ch.modes:
-        real = ", ".join(f"{p['pole_z']:.4g}" for p in ch.real_poles) or "none"
-        raise EstimationError(
-            f"{path}: no oscillatory pole pair in {name}: the model is not a spring-mass-damper "
-            f"(real poles: {real}), so m, k and c are undefined",
-            hint="identify a model with a complex pole pair (e.g. nf = 2) or use --template modal",
-        )
 
 
 def _model_result(model, ep, path, cfg) -> dict:
     from sysdiag.modal.analysis import modal_analysis
+    from sysdiag.params.modal import modal_parameters, pole_zero_data, require_mode
     from sysdiag.params.sdof import sdof_from_model
 
     if not (ep.output < model.n_outputs and ep.input < model.n_inputs):
@@ -214,9 +109,9 @@ def _model_result(model, ep, path, cfg) -> dict:
     res = {"modal": report.to_dict(), "pole_zero": pole_zero_data(report)}
     if ep.template == "modal":
         res["primary"] = modal_parameters(model, report, ep.output, ep.input)
-        res["truth_modal"] = plant_modal(cfg, model, model.ts)
+        res["truth_modal"] = plant_modal(cfg.acquire.plant, model, model.ts)
         return res
-    _require_mode(model, report, ep, path)
+    require_mode(report, f"{model.outputs[ep.output].name}/{model.inputs[ep.input].name}", path)
     methods = ["model", "frf-reading"] if ep.method == "both" else [ep.method]
     found = {}
     for method in methods:
@@ -237,6 +132,7 @@ def _model_result(model, ep, path, cfg) -> dict:
 
 def _frf_result(fr, ep, path, cfg) -> dict:
     from sysdiag.modal.analysis import lscf_fit, stabilization_chart_data
+    from sysdiag.params.modal import lscf_parameters
 
     if not (ep.output < fr.n_outputs and ep.input < fr.n_inputs):
         raise InputDataError(f"{path}: channel pair y{ep.output + 1}/u{ep.input + 1} not in frf")
@@ -265,17 +161,12 @@ def _frf_result(fr, ep, path, cfg) -> dict:
             f"{band[0]:g}-{band[1]:g} Hz",
             hint="widen the band, raise extract_params.orders, or check the frf's coherence",
         )
-    out = PhysicalParameters(template="lscf")
-    label = "lscf (interval from the spread over the stable orders)"
-    for k, m in enumerate(lscf.selected, 1):
-        out.add(f"mode{k}_fn_hz", m["freq_hz"], "Hz", m["freq_spread_hz"], label)
-        out.add(f"mode{k}_zeta", m["damping_ratio"], "", m["damping_spread"], label)
-    res["primary"] = out
+    res["primary"] = lscf_parameters(lscf)
     res["lscf"] = {k: v for k, v in lscf.to_dict().items() if k != "poles"}
     res["chart"] = stabilization_chart_data(lscf)
     if fr.ts:
         res["truth_modal"] = plant_modal(
-            cfg,
+            cfg.acquire.plant,
             SimpleNamespace(
                 inputs=[Channel(n, role="input") for n in fr.inputs],
                 outputs=[Channel(n) for n in fr.outputs],
@@ -329,10 +220,6 @@ def _dataset_result(data, ep, path, cfg) -> dict:
 # --- the command --------------------------------------------------------------------------------
 
 
-def _check_plot_dir(plot_dir) -> Path | None:
-    return None if plot_dir is None else check_plot_folder(plot_dir)
-
-
 def _plots(res: dict, plot_dir: Path | None, stem: str) -> list[tuple[Path, object]]:
     """``(path, render(tmp_path))`` of each plot that applies."""
     if plot_dir is None:
@@ -370,16 +257,11 @@ def _payload(res: dict, kind: str, path, ep, cfg) -> dict:
             "readings": readings,
             "checks": fr.checks,
         }
-    truth = sdof_truth(cfg) if ep.template in ("sdof", "linear", "rigid_stage") else None
-    if truth is not None and any(n in primary.parameters for n in truth["values"]):
-        truth["error_percent"] = {"parameters": _error_percent(primary.parameters, truth["values"])}
-        if fr is not None and fr is not primary:
-            truth["error_percent"]["frf_reading"] = _error_percent(fr.parameters, truth["values"])
-        if res.get("quantity") and truth["output"] != res["quantity"]:
-            payload["checks"].append(
-                f"truth from acquire.plant measured {truth['output']}, the "
-                f"template read {res['quantity']}"
-            )
+    truth = None
+    if ep.template in ("sdof", "linear", "rigid_stage"):
+        truth, checks = sdof_comparison(cfg.acquire.plant, primary, fr, res.get("quantity"))
+        payload["checks"] += checks
+    if truth is not None:
         payload["truth"] = truth
     elif res.get("truth_modal") is not None:
         payload["truth"] = {
@@ -431,17 +313,15 @@ def run_extract_params(
     EstimationError
         No oscillatory mode for m, k, c, no coherent band or no stable LSCF mode (exit 3).
     """
-    out = check_output_path(out_path)
-    if out.suffix.lower() != ".json":
-        raise OutputPathError(f"{out}: a params artifact is written as .json")
-    pdir = _check_plot_dir(plot_dir)
+    out = check_output_file(out_path, JSON_SUFFIXES, "a params artifact")
+    pdir = None if plot_dir is None else check_plot_folder(plot_dir)
     ep = cfg.extract_params
     kind, obj, _ = read_input(input_path)
     _check_template(kind, ep.template, input_path)
     compute = {"model": _model_result, "frf": _frf_result, "dataset": _dataset_result}[kind]
     res = compute(obj, ep, input_path, cfg)
     resolved = ep.model_copy(update={"quantity": res.get("quantity", ep.quantity)})
-    inputs = [input_path, *([config_path] if config_path else [])]
+    inputs = [input_path, config_path]
     payload = {
         "envelope": make_envelope(
             "params", inputs, {"extract_params": dump_section(resolved)}, ep.seed
@@ -454,24 +334,6 @@ def run_extract_params(
         warnings.append(f"--plot: no plot for the {ep.template} template of a {kind}")
     if plots:
         payload["plots"] = [p.as_posix() for p, _ in plots]
-    _write_all(out, dumps(payload), plots, pdir)
+    # The plots and the artifact, all or none; a plot folder made for them goes on failure.
+    write_all([*plots, (out, text_writer(dumps(payload)))], folder=pdir if plots else None)
     return {"payload": payload, "kind": kind, "plots": [p for p, _ in plots], "warnings": warnings}
-
-
-def _write_all(out: Path, text: str, plots, pdir: Path | None) -> None:
-    """Write the plots and the artifact; on any failure none of them (nor a new folder) stays."""
-    created = pdir is not None and bool(plots) and not pdir.exists()
-    if created:
-        pdir.mkdir()
-    try:
-        with contextlib.ExitStack() as stack:
-            temps = [(stack.enter_context(atomic_output(p)), render) for p, render in plots]
-            tmp_out = stack.enter_context(atomic_output(out))
-            for tmp, render in temps:
-                render(tmp)
-            with open(tmp_out, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-    except BaseException:
-        if created:
-            shutil.rmtree(pdir, ignore_errors=True)
-        raise

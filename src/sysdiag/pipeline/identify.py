@@ -6,12 +6,16 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from sysdiag.artifacts.atomic import check_output_path
+from sysdiag.artifacts.atomic import (
+    JSON_SUFFIXES,
+    MAT_SUFFIXES,
+    check_output_file,
+    check_output_path,
+)
 from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.model_io import export_mat, write_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
-from sysdiag.errors import OutputPathError
 from sysdiag.identify.config import GridConfig
 from sysdiag.identify.registry import fit
 
@@ -60,12 +64,11 @@ def run_identify(
     dict
         ``model``, ``summary`` (JSON-ready), ``grid`` rows, ``warnings``.
     """
-    check_output_path(out_path)
-    for extra in (export_path, trajectory_path):
-        if extra is not None:
-            check_output_path(extra)
-    if export_path is not None and Path(export_path).suffix.lower() != ".mat":
-        raise OutputPathError(f"{export_path}: the MATLAB export is written as .mat")
+    check_output_file(out_path, JSON_SUFFIXES, "a model")
+    if export_path is not None:
+        check_output_file(export_path, MAT_SUFFIXES, "the MATLAB export")
+    if trajectory_path is not None:
+        check_output_path(trajectory_path)
     icfg = cfg.identify
     if grid and icfg.grid is None:
         icfg = icfg.model_copy(update={"grid": GridConfig(**DEFAULT_GRID)})
@@ -79,23 +82,24 @@ def run_identify(
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=max(1, int(threads)), user_api="blas"):
-        model, extras = fit(datas, icfg, progress=progress)
+        result = fit(datas, icfg, progress=progress)
+    model = result.model
     model.info["blas_threads"] = int(threads)
     if delays is not None:
         model.info["estimated_delays"] = delays
     section = {"system": dump_section(cfg.system), "identify": dump_section(icfg)}
-    inputs = [*([config_path] if config_path else []), *data_paths]
+    inputs = [config_path, *data_paths]
     envelope = make_envelope("model", inputs, section)
     write_model(out_path, model, envelope)
     if export_path is not None:
         export_mat(export_path, model)
-    if trajectory_path is not None and "trajectory" in extras:
-        _write_trajectory(trajectory_path, extras["trajectory"], model, inputs, section)
+    if trajectory_path is not None and result.trajectory is not None:
+        _write_trajectory(trajectory_path, result.trajectory, model, inputs, section)
     warnings = list(model.info.get("warnings", []))
     summary = {"path": Path(out_path).as_posix(), **model.to_dict()}
-    if "grid" in extras:
-        summary["grid"] = extras["grid"]
-    return {"model": model, "summary": summary, "grid": extras.get("grid"), "warnings": warnings}
+    if result.grid is not None:
+        summary["grid"] = result.grid
+    return {"model": model, "summary": summary, "grid": result.grid, "warnings": warnings}
 
 
 def _write_trajectory(path, trajectory, model, inputs, section) -> None:

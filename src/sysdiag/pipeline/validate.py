@@ -16,20 +16,22 @@ artifact (and plots) out.
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
 
-import numpy as np
-
-from sysdiag.artifacts.atomic import check_output_path, check_plot_folder, write_text_atomic
+from sysdiag.artifacts.atomic import (
+    JSON_SUFFIXES,
+    check_output_file,
+    check_plot_folder,
+    write_text_atomic,
+)
 from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.artifacts.model_io import read_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
-from sysdiag.data import IOData
-from sysdiag.errors import InputDataError, OutputPathError
+from sysdiag.data import IOData, data_digest
+from sysdiag.errors import InputDataError
 from sysdiag.validation.validate import ValidationReport, validate
 
 #: BLAS threads while validating: the linear algebra is on matrices of a few dozen rows, where
@@ -71,9 +73,7 @@ def run_validate(
         ``report`` (:class:`ValidationReport`), ``payload`` (the artifact's content), ``path``,
         ``plots`` (written files), ``names`` of the validation datasets.
     """
-    out = check_output_path(out_path)
-    if out.suffix.lower() != ".json":
-        raise OutputPathError(f"{out}: a validation artifact is written as .json")
+    out = check_output_file(out_path, JSON_SUFFIXES, "a validation artifact")
     plot_folder = _plot_folder(plot_dir) if plot_dir is not None else None
     model, model_envelope = read_model(model_path)
     datas = [read_dataset(p) for p in data_paths]
@@ -89,12 +89,7 @@ def run_validate(
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):  # small matrices only
         report = validate(model, datas, vcfg, est, names, est_name or "estimation")
     section = {"validate": dump_section(vcfg)}
-    inputs = [
-        *([config_path] if config_path else []),
-        model_path,
-        *data_paths,
-        *([estimation_path] if estimation_path else []),
-    ]
+    inputs = [config_path, model_path, *data_paths, estimation_path]
     payload = {
         "envelope": make_envelope("validation", inputs, section),
         "model_path": Path(model_path).as_posix(),
@@ -122,21 +117,13 @@ def _plot_folder(plot_dir) -> Path:
     return p
 
 
-def array_digest(data: IOData) -> str:
-    """sha256 of a record's input and output arrays, as the estimators record it."""
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(data.u).tobytes())
-    h.update(np.ascontiguousarray(data.y).tobytes())
-    return h.hexdigest()
-
-
 def _split_estimation(model, datas, names, estimation_path):
     if estimation_path is not None:
         return read_dataset(estimation_path), Path(estimation_path).stem, datas, names
     known = set(model.info.get("data_sha256") or [])
     est, est_name, keep, keep_names = None, None, [], []
     for d, n in zip(datas, names, strict=True):
-        if est is None and known and array_digest(d) in known:
+        if est is None and known and data_digest(d) in known:
             est, est_name = d, n
         else:
             keep.append(d)
@@ -169,4 +156,4 @@ def _preprocess(data: IOData, steps) -> IOData:
     return preprocess(data, steps)[0]
 
 
-__all__ = ["ValidationReport", "array_digest", "run_validate"]
+__all__ = ["ValidationReport", "run_validate"]

@@ -169,6 +169,13 @@ def _channels(fault, n: int, what: str) -> list[int]:
     return [fault.channel]
 
 
+def _active(faults: list, kinds: tuple[str, ...], n_channels: int, what: str, ts: float):
+    """``(fault, channels, start_sample)`` of each fault of `kinds`, in list order."""
+    for fault in faults:
+        if fault.kind in kinds:
+            yield fault, _channels(fault, n_channels, what), fault_start_sample(fault.at, ts)
+
+
 def _record(fault, channels: list[int], k0: int, n_samples: int) -> dict:
     return {
         "kind": fault.kind,
@@ -200,11 +207,7 @@ def apply_actuator_faults(u: np.ndarray, faults: list, ts: float) -> tuple[np.nd
     out = np.array(u, dtype=float, copy=True)
     n, nu = out.shape
     records = []
-    for fault in faults:
-        if fault.kind not in ACTUATOR_KINDS:
-            continue
-        chans = _channels(fault, nu, "inputs")
-        k0 = fault_start_sample(fault.at, ts)
+    for fault, chans, k0 in _active(faults, ACTUATOR_KINDS, nu, "inputs", ts):
         seg = out[k0:, chans]
         if fault.kind == "actuator_gain":
             out[k0:, chans] = (1.0 + fault.change) * seg
@@ -241,11 +244,7 @@ def apply_sensor_faults(
     n, ny = out.shape
     records = []
     t = np.arange(n) * ts
-    for fault in faults:
-        if fault.kind not in SENSOR_KINDS:
-            continue
-        chans = _channels(fault, ny, "outputs")
-        k0 = fault_start_sample(fault.at, ts)
+    for fault, chans, k0 in _active(faults, SENSOR_KINDS, ny, "outputs", ts):
         rec = _record(fault, chans, k0, n)
         if fault.kind == "sensor_bias":
             if fault.value is not None:

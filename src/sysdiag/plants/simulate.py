@@ -1,4 +1,6 @@
-"""Simulated plants for ``sysdiag acquire``: configuration, discretisation and simulation.
+"""Simulated plants for ``sysdiag acquire``: discretisation and simulation.
+
+The plant configurations (and the polynomial layout) are in :mod:`sysdiag.plants.config`.
 
 Sample convention
 -----------------
@@ -7,32 +9,26 @@ The input is held by a zero-order hold on ``[k ts, (k+1) ts)`` and the output is
 Continuous plants are discretised exactly (matrix exponential, ``scipy.signal.cont2discrete``
 with ``method="zoh"``). The SDOF plant is realised in physical coordinates ``x = [displacement,
 velocity]`` so that parameter-step faults keep the physical state continuous.
-
-Polynomial layout
------------------
-``PolynomialPlant`` describes, for each output ``i`` and input ``j``::
-
-    A_i(q) y_i(t) = sum_j B_ij(q) / F_ij(q) q^-nk_ij u_j(t) + C_i(q) / D_i(q) e_i(t)
-
-with all polynomials in ``q^-1`` given as coefficient lists starting at the ``q^0`` term (``A``,
-``C``, ``D``, ``F`` monic). One output: put ``A, B, C, D, F, nk`` at the top level. Several inputs:
-``B`` is a list of lists (one per input), ``F`` a list of lists or one list shared by every
-input, ``nk`` a list or one int shared by every input. Several outputs: give ``outputs``, a list
-of ``PolynomialOutput`` blocks with those same fields (all with the same number of inputs), and
-none of them at the top level. The innovations ``e_i`` are independent between outputs.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Annotated, Literal, NamedTuple
 
 import numpy as np
-from pydantic import Field, TypeAdapter, model_validator
 
-from sysdiag.config.base import StrictModel
+from sysdiag.data import same_ts
 from sysdiag.errors import ConfigError, InputDataError
+from sysdiag.model.predictor import simulate_block
+from sysdiag.model.statespace import add_input_delay, assemble_tf_grid, simulate_discrete_ss
+from sysdiag.plants.config import (
+    PolynomialPlant,
+    SdofPlant,
+    StateSpacePlant,
+    TransferFunctionPlant,
+    parse_plant,
+)
 from sysdiag.plants.faults import (
     PARAMETER_KINDS,
     apply_actuator_faults,
@@ -41,202 +37,10 @@ from sysdiag.plants.faults import (
     parameter_schedule,
     parse_faults,
 )
-from sysdiag.plants.noise import (
-    NoiseConfig,
-    add_input_delay,
-    assemble_tf_grid,
-    generate_noise,
-    simulate_discrete_ss,
-)
+from sysdiag.plants.noise import NoiseConfig, generate_noise
 
-#: Tolerance on ``delay / ts`` being an integer, and relative tolerance on matching sample times.
-TS_TOL = 1e-9
-SDOF_OUTPUT_UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}
-
-Coeffs = list[float]
-
-
-class SdofPlant(StrictModel):
-    """Mass-spring-damper ``m x'' + c x' + k x = F`` driven by a force in N."""
-
-    type: Literal["sdof"]
-    m: float = Field(gt=0, description="Mass in kg.")
-    k: float = Field(gt=0, description="Stiffness in N/m.")
-    c: float = Field(ge=0, description="Viscous damping in N s/m.")
-    output: Literal["displacement", "velocity", "acceleration"] = "displacement"
-
-
-class TransferFunctionPlant(StrictModel):
-    """Transfer function(s) in ``s`` (continuous) or ``z`` (when ``ts`` is given).
-
-    ``num`` and ``den`` are coefficient lists in descending powers; for MIMO nested lists
-    ``[ny][nu][coeffs]``. A flat ``den`` is shared by every element. ``delay`` (seconds, applied
-    to every input) must be an integer number of samples.
-    """
-
-    type: Literal["tf"]
-    num: Coeffs | list[list[Coeffs]]
-    den: Coeffs | list[list[Coeffs]]
-    ts: float | None = Field(None, gt=0)
-    delay: float = Field(0.0, ge=0)
-
-    @model_validator(mode="after")
-    def _check(self) -> TransferFunctionPlant:
-        self.elements()
-        return self
-
-    def elements(self) -> list[list[tuple[np.ndarray, np.ndarray]]]:
-        """``[ny][nu]`` list of ``(num, den)`` arrays, leading zeros of ``num`` stripped."""
-        num = [[self.num]] if _is_flat(self.num) else self.num
-        if not num or not num[0] or any(len(row) != len(num[0]) for row in num):
-            raise ValueError("tf 'num' must be a list of coefficients or a [ny][nu] nested list")
-        den = [[self.den] * len(num[0]) for _ in num] if _is_flat(self.den) else self.den
-        if len(den) != len(num) or any(len(r) != len(num[0]) for r in den):
-            raise ValueError("tf 'den' must be one list or a nested list shaped like 'num'")
-        out = []
-        for i, (nrow, drow) in enumerate(zip(num, den, strict=True)):
-            row = []
-            for j, (n_, d_) in enumerate(zip(nrow, drow, strict=True)):
-                n_ = np.trim_zeros(np.asarray(n_, float), "f")
-                d_ = np.asarray(d_, float)
-                if d_.size == 0 or d_[0] == 0.0:
-                    raise ValueError(f"tf element [{i}][{j}]: den must start non-zero")
-                if n_.size > d_.size:
-                    raise ValueError(f"tf element [{i}][{j}] is improper (num degree > den)")
-                row.append((n_ if n_.size else np.zeros(1), d_))
-            out.append(row)
-        return out
-
-
-class StateSpacePlant(StrictModel):
-    """``x' = A x + B u`` (or ``x[k+1] = ...`` when ``ts`` is given), ``y = C x + D u``."""
-
-    type: Literal["ss"]
-    A: list[list[float]]
-    B: list[list[float]]
-    C: list[list[float]]
-    D: list[list[float]] | None = None
-    ts: float | None = Field(None, gt=0)
-
-    @model_validator(mode="after")
-    def _check(self) -> StateSpacePlant:
-        self.matrices()
-        return self
-
-    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The matrices as 2-D float arrays (``D`` zeros when not given)."""
-        try:
-            a, b, c = (np.array(m, dtype=float, ndmin=2) for m in (self.A, self.B, self.C))
-            d = np.zeros((c.shape[0], b.shape[1])) if self.D is None else np.array(self.D, float)
-        except ValueError as exc:
-            raise ValueError("ss matrices must be rectangular lists of rows") from exc
-        n = a.shape[0]
-        if a.ndim != 2 or n == 0 or a.shape != (n, n):
-            raise ValueError("ss 'A' must be a non-empty square matrix")
-        if b.shape[0] != n or c.ndim != 2 or c.shape[1] != n or b.shape[1] == 0:
-            raise ValueError(f"ss 'B' must have {n} rows and 'C' {n} columns")
-        if d.ndim != 2 or d.shape != (c.shape[0], b.shape[1]):
-            raise ValueError(f"ss 'D' must be {c.shape[0]} x {b.shape[1]}")
-        return a, b, c, d
-
-
-class _PolyBlock(NamedTuple):
-    A: np.ndarray
-    B: list[np.ndarray]
-    C: np.ndarray
-    D: np.ndarray
-    F: list[np.ndarray]
-    nk: list[int]
-
-
-def _is_flat(v) -> bool:
-    return all(not isinstance(x, list) for x in v)
-
-
-def _poly_block(A, B, C, D, F, nk, where: str) -> _PolyBlock:
-    bs = [B] if _is_flat(B) else B
-    nu = len(bs)
-    fs = [[1.0]] * nu if F is None else ([F] * nu if _is_flat(F) else F)
-    nks = [nk] * nu if isinstance(nk, int) else nk
-    if nu == 0 or len(fs) != nu or len(nks) != nu:
-        raise ValueError(f"{where}: B, F and nk must describe the same number of inputs")
-    for name, p in [("A", A), ("C", C), ("D", D)] + [("F", f) for f in fs]:
-        if len(p) == 0 or p[0] != 1.0:
-            raise ValueError(f"{where}: polynomial {name} must be monic (start with 1)")
-    if any(len(b) == 0 for b in bs) or any(k < 0 for k in nks):
-        raise ValueError(f"{where}: B lists must be non-empty and nk >= 0")
-    arr = [np.asarray(x, float) for x in (A, C, D)]
-    return _PolyBlock(
-        arr[0], [np.asarray(b, float) for b in bs], arr[1], arr[2],
-        [np.asarray(f, float) for f in fs], list(nks),
-    )  # fmt: skip
-
-
-class PolynomialOutput(StrictModel):
-    """One output of a polynomial model (see the module docstring for the layout)."""
-
-    A: Coeffs = [1.0]
-    B: Coeffs | list[Coeffs]
-    C: Coeffs = [1.0]
-    D: Coeffs = [1.0]
-    F: Coeffs | list[Coeffs] | None = None
-    nk: int | list[int] = 1
-
-    @model_validator(mode="after")
-    def _check(self) -> PolynomialOutput:
-        self.block()
-        return self
-
-    def block(self, where: str = "polynomial output") -> _PolyBlock:
-        """Normalised arrays: B, F and nk as per-input lists."""
-        return _poly_block(self.A, self.B, self.C, self.D, self.F, self.nk, where)
-
-
-class PolynomialPlant(StrictModel):
-    """Discrete general polynomial (ARX/ARMAX/OE/BJ) model, sample time ``ts`` required.
-
-    ``nk`` defaults to 1 (no direct feedthrough), as in MATLAB's ``idpoly``.
-    """
-
-    type: Literal["polynomial"]
-    ts: float = Field(gt=0)
-    A: Coeffs = [1.0]
-    B: Coeffs | list[Coeffs] | None = None
-    C: Coeffs = [1.0]
-    D: Coeffs = [1.0]
-    F: Coeffs | list[Coeffs] | None = None
-    nk: int | list[int] = 1
-    outputs: list[PolynomialOutput] | None = Field(None, min_length=1)
-
-    @model_validator(mode="after")
-    def _check(self) -> PolynomialPlant:
-        if self.outputs is not None:
-            clash = {"A", "B", "C", "D", "F", "nk"} & self.model_fields_set
-            if clash:
-                raise ValueError(f"give 'outputs' or top-level {sorted(clash)}, not both")
-        elif self.B is None:
-            raise ValueError("polynomial plant needs 'B' (one output) or 'outputs'")
-        if len({len(b.B) for b in self.blocks()}) != 1:
-            raise ValueError("every polynomial output must have the same number of inputs")
-        return self
-
-    def blocks(self) -> list[_PolyBlock]:
-        """One normalised block per output."""
-        if self.outputs is not None:
-            return [o.block(f"outputs[{i}]") for i, o in enumerate(self.outputs)]
-        return [_poly_block(self.A, self.B, self.C, self.D, self.F, self.nk, "polynomial")]
-
-
-PlantConfig = Annotated[
-    SdofPlant | TransferFunctionPlant | StateSpacePlant | PolynomialPlant,
-    Field(discriminator="type"),
-]
-_PLANT_ADAPTER: TypeAdapter = TypeAdapter(PlantConfig)
-
-
-def parse_plant(plant) -> SdofPlant | TransferFunctionPlant | StateSpacePlant | PolynomialPlant:
-    """Validate a plant given as a model or a plain dict."""
-    return _PLANT_ADAPTER.validate_python(plant)
+#: Largest distance of ``delay / ts`` from a whole number of samples.
+DELAY_SAMPLES_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -309,7 +113,7 @@ def _zoh(a, b, c, d, ts) -> DiscreteSS:
 
 
 def _check_ts(plant_ts: float, ts: float) -> None:
-    if not math.isclose(plant_ts, ts, rel_tol=TS_TOL, abs_tol=0.0):
+    if not same_ts(plant_ts, ts):
         raise ConfigError(
             f"the plant is discrete with ts = {plant_ts} s but ts = {ts} s was requested",
             hint="simulate a discrete plant at its own sample time",
@@ -319,7 +123,7 @@ def _check_ts(plant_ts: float, ts: float) -> None:
 def _delay_samples(plant: TransferFunctionPlant, ts: float) -> int:
     ratio = plant.delay / ts
     nd = round(ratio)
-    if abs(ratio - nd) > TS_TOL:
+    if abs(ratio - nd) > DELAY_SAMPLES_TOL:
         raise ConfigError(
             f"tf delay {plant.delay} s is not an integer number of samples of ts = {ts} s",
             hint="choose a delay that is a multiple of the sample time",
@@ -332,14 +136,7 @@ def _discretize_undelayed(plant, ts: float) -> DiscreteSS:
         return _zoh(*sdof_matrices(plant.m, plant.c, plant.k, plant.output), ts)
     if isinstance(plant, PolynomialPlant):
         _check_ts(plant.ts, ts)
-        grid = []
-        for blk in plant.blocks():
-            row = []
-            for b, f, nk in zip(blk.B, blk.F, blk.nk, strict=True):
-                num, den = np.concatenate([np.zeros(nk), b]), np.convolve(blk.A, f)
-                size = max(num.size, den.size)  # q^-1 -> z: multiply both by z^(size-1)
-                row.append((np.pad(num, (0, size - num.size)), np.pad(den, (0, size - den.size))))
-            grid.append(row)
+        grid = [[blk.transfer_z(j) for j in range(len(blk.B))] for blk in plant.blocks()]
         return DiscreteSS(*assemble_tf_grid(grid), ts)
     if isinstance(plant, TransferFunctionPlant):
         mats, plant_ts = assemble_tf_grid(plant.elements()), plant.ts
@@ -392,18 +189,6 @@ def _check_positive_ts(ts: float) -> None:
         raise ConfigError(f"sample time ts = {ts!r} must be a positive number of seconds")
 
 
-def _simulate_polynomial(plant: PolynomialPlant, u: np.ndarray) -> np.ndarray:
-    from scipy import signal
-
-    blocks = plant.blocks()
-    y = np.zeros((u.shape[0], len(blocks)))
-    for i, blk in enumerate(blocks):
-        for j, (b, f, nk) in enumerate(zip(blk.B, blk.F, blk.nk, strict=True)):
-            num = np.concatenate([np.zeros(nk), b])
-            y[:, i] += signal.lfilter(num, np.convolve(blk.A, f), u[:, j])
-    return y
-
-
 def simulate_clean(plant, u: np.ndarray, ts: float, schedule=None) -> np.ndarray:
     """Noise-free response from rest of a plant to the applied input `u`.
 
@@ -430,7 +215,7 @@ def simulate_clean(plant, u: np.ndarray, ts: float, schedule=None) -> np.ndarray
     _check_positive_ts(ts)
     if isinstance(plant, PolynomialPlant):
         _check_ts(plant.ts, ts)
-        return _simulate_polynomial(plant, u)
+        return np.column_stack([simulate_block(blk, u) for blk in plant.blocks()])
     if isinstance(plant, SdofPlant):
         schedule = schedule or [(0, {})]
         y, x = np.empty((u.shape[0], 1)), np.zeros(2)

@@ -6,22 +6,22 @@ and matplotlib is imported inside the functions, so importing this module is che
 :func:`bode_figure` draws one channel pair the way a test engineer prints it: magnitude in dB
 and phase in degrees against frequency in Hz, the model over the data estimate with the model's
 confidence band shaded, the coherence underneath when the estimate has one, and the model's
-modes as labelled vertical lines. :func:`save_figure` writes it to a file in an explicit format.
+modes as labelled vertical lines. :func:`sysdiag.plotting.common.save_figure` writes it to a
+file in an explicit format.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 
 import numpy as np
 
 from sysdiag.frequency import FrequencyResponse
+from sysdiag.plotting.common import pretty_unit
 
-#: Figure size in inches (landscape, fits an A4 / letter page) and raster resolution.
+#: Figure size in inches (landscape, fits an A4 / letter page).
 FIGSIZE_3 = (10.0, 8.0)
 FIGSIZE_2 = (10.0, 6.5)
-PNG_DPI = 150
 #: Relative panel heights: magnitude, phase, coherence.
 HEIGHT_RATIOS_3 = (3.0, 2.0, 1.4)
 HEIGHT_RATIOS_2 = (3.0, 2.0)
@@ -33,18 +33,9 @@ MODEL_COLOR, DATA_COLOR, BAND_ALPHA = "C0", "0.45", 0.25
 COHERENT_COLOR, COHERENT_ALPHA = "C2", 0.12
 MODE_COLOR = "C3"
 MODE_GID, MODE_LABEL_GID = "mode", "mode-label"
-FORMATS = ("png", "svg")
 #: Minor ticks of a log frequency axis, and those that get a label.
 MINOR_SUBS = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0)
 LABELLED_MINOR = (2, 5)
-_SUPERSCRIPTS = {"^-1": "\u207b\u00b9", "^-2": "\u207b\u00b2", "^2": "\u00b2", "^3": "\u00b3"}
-
-
-def pretty_unit(unit: str) -> str:
-    """``"m/s^2"`` -> ``"m/s²"`` for axis labels (display only)."""
-    for plain, sup in _SUPERSCRIPTS.items():
-        unit = unit.replace(plain, sup)
-    return unit
 
 
 def _channel_label(name: str, unit: str) -> str:
@@ -263,15 +254,3 @@ def _frequency_ticks(ax) -> None:
 
 def _leading_digit(x: float) -> int:
     return int(round(x / 10.0 ** np.floor(np.log10(x) + 1e-9)))
-
-
-def save_figure(fig, path: str | os.PathLike, fmt: str) -> None:
-    """Write ``fig`` to ``path`` in ``fmt`` (``"png"`` at :data:`PNG_DPI`, or ``"svg"``).
-
-    The format is explicit because the path may be a temporary name (``.part``).
-    """
-    if fmt not in FORMATS:
-        raise ValueError(f"unsupported figure format {fmt!r}, use one of {FORMATS}")
-    # No date in the SVG, so the same figure gives the same file.
-    metadata = {"Date": None} if fmt == "svg" else None
-    fig.savefig(path, format=fmt, dpi=PNG_DPI, metadata=metadata)

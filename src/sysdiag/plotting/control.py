@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sysdiag.plotting.common import write_figure
+
 FIGSIZE = (10.0, 6.5)
 PNG_DPI = 120
-SPECTRUM_POINTS = 2000
 UNSHAPED_COLOR = "0.4"
 
 
@@ -28,16 +29,24 @@ def _figure(rows: int = 1):
 def _save(fig, folder, name: str) -> str:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    from sysdiag.artifacts.atomic import atomic_output
-
     FigureCanvasAgg(fig)
-    path = Path(folder) / name
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=PNG_DPI)
-    return path.as_posix()
+    return write_figure(fig, Path(folder) / name, dpi=PNG_DPI).as_posix()
 
 
-def save_shape_plots(report: dict, plant, folder) -> list[str]:
+def _runs_figure(runs: dict, lower: str, title: str, lower_label: str):
+    """Output (top) and ``lower`` (the run's attribute, below) of every run against time."""
+    fig, (ax_y, ax_low) = _figure(2)
+    for i, (name, r) in enumerate(runs.items()):
+        ax_y.plot(r.t, r.y, color=f"C{i}", label=name)
+        ax_low.plot(r.t, getattr(r, lower), color=f"C{i}")
+    ax_y.set(ylabel="output", title=title)
+    ax_low.set(xlabel="time [s]", ylabel=lower_label)
+    for ax in (ax_y, ax_low):
+        ax.grid(True, alpha=0.3)
+    return fig, ax_y
+
+
+def save_shape_plots(report: dict, plant, spectra: tuple, folder) -> list[str]:
     """Commands, responses, response spectra and robustness curves of a ``shape`` report.
 
     Parameters
@@ -46,6 +55,8 @@ def save_shape_plots(report: dict, plant, folder) -> list[str]:
         :func:`sysdiag.shaping.evaluate.evaluate`'s result (with its ``runs``).
     plant : sysdiag.shaping.evaluate.Plant
         The model (for the sample time).
+    spectra : (ndarray, list of ndarray)
+        :func:`sysdiag.shaping.evaluate.response_spectra` of the runs.
     folder : path-like
         Existing folder.
 
@@ -55,8 +66,6 @@ def save_shape_plots(report: dict, plant, folder) -> list[str]:
         The files written: ``shape_commands.png``, ``shape_responses.png``,
         ``shape_spectra.png``, ``shape_robustness.png``.
     """
-    from sysdiag.shaping.evaluate import spectrum
-
     runs, ts = report["runs"], plant.ts
     files = []
     for key, name, label in (
@@ -79,9 +88,9 @@ def save_shape_plots(report: dict, plant, folder) -> list[str]:
         ax.legend(loc="best")
         files.append(_save(fig, folder, name))
     fig, (ax,) = _figure()
-    f = np.linspace(0.0, 0.5 / ts, SPECTRUM_POINTS + 1)[1:]
-    for i, r in enumerate(runs):
-        mag = 20 * np.log10(np.maximum(spectrum(r.y, f, ts), 1e-12))
+    f, magnitudes = spectra
+    for i, (r, s) in enumerate(zip(runs, magnitudes, strict=True)):
+        mag = 20 * np.log10(np.maximum(s, 1e-12))
         ax.plot(f, mag, color=UNSHAPED_COLOR if i == 0 else f"C{i - 1}", label=r.label)
     for fr in report["frequencies"]:
         ax.axvline(fr["freq_hz"], color="k", ls=":", lw=0.8)
@@ -131,7 +140,7 @@ def save_pid_plots(result: dict, folder) -> list[str]:
     Parameters
     ----------
     result : dict
-        :func:`sysdiag.pipeline.pid.tune_and_verify`'s result (with its ``runs``).
+        :func:`sysdiag.pid.design.tune_and_verify`'s result (with its ``runs``).
     folder : path-like
         Existing folder.
 
@@ -143,15 +152,11 @@ def save_pid_plots(result: dict, folder) -> list[str]:
     """
     files = []
     runs = result["runs"]
-    fig, (ax_y, ax_u) = _figure(2)
-    for i, (name, r) in enumerate(runs["setpoint"].items()):
-        ax_y.plot(r.t, r.y, color=f"C{i}", label=name)
-        ax_u.plot(r.t, r.v, color=f"C{i}")
-    ax_y.plot(r.t, r.r, color="k", ls=":", lw=0.8, label="setpoint")
-    ax_y.set(ylabel="output", title="setpoint step (with actuator limits)")
-    ax_u.set(xlabel="time [s]", ylabel="actuator")
-    for ax in (ax_y, ax_u):
-        ax.grid(True, alpha=0.3)
+    fig, ax_y = _runs_figure(
+        runs["setpoint"], "v", "setpoint step (with actuator limits)", "actuator"
+    )
+    last = list(runs["setpoint"].values())[-1]
+    ax_y.plot(last.t, last.r, color="k", ls=":", lw=0.8, label="setpoint")
     ax_y.legend(loc="best")
     files.append(_save(fig, folder, "pid_setpoint.png"))
     fig, (ax,) = _figure()
@@ -170,14 +175,9 @@ def save_pid_plots(result: dict, folder) -> list[str]:
     ax.legend(loc="best")
     files.append(_save(fig, folder, "pid_sensitivity.png"))
     if runs.get("shaped"):
-        fig, (ax_y, ax_r) = _figure(2)
-        for i, (name, r) in enumerate(runs["shaped"].items()):
-            ax_y.plot(r.t, r.y, color=f"C{i}", label=name)
-            ax_r.plot(r.t, r.r, color=f"C{i}")
-        ax_y.set(ylabel="output", title="shaped setpoints into the closed loop")
-        ax_r.set(xlabel="time [s]", ylabel="setpoint")
-        for ax in (ax_y, ax_r):
-            ax.grid(True, alpha=0.3)
+        fig, ax_y = _runs_figure(
+            runs["shaped"], "r", "shaped setpoints into the closed loop", "setpoint"
+        )
         ax_y.legend(loc="best")
         files.append(_save(fig, folder, "pid_shaped.png"))
     return files

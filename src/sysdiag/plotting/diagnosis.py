@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sysdiag.diagnosis.types import DatasetDiagnosis
+from sysdiag.plotting.common import pretty_unit, write_figure
 
 FIGSIZE = (10.0, 6.5)
 PNG_DPI = 120
@@ -38,14 +39,6 @@ def _figure(rows: int):
 
     fig = Figure(figsize=FIGSIZE, layout="constrained")
     return fig, [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
-
-
-def _pretty(unit: str) -> str:
-    try:
-        from sysdiag.plotting.bode import pretty_unit
-    except ImportError:  # pragma: no cover - the shared plotting module is optional here
-        return unit
-    return pretty_unit(unit)
 
 
 def _thin(*arrays):
@@ -80,7 +73,7 @@ def residual_figure(diag: DatasetDiagnosis, unit: str = ""):
             tau = t - t.mean()
             ax.plot(t, d["mean"][i] + d["slope_per_s"][i] * tau, color=ALARM_COLOR,
                     lw=1.2, label="mean and trend")  # fmt: skip
-        ax.set_ylabel(f"residual [{_pretty(unit)}]" if unit else "residual")
+        ax.set_ylabel(f"residual [{pretty_unit(unit)}]" if unit else "residual")
         ax.legend(loc="upper right", fontsize="small")
     axes[-1].set_xlabel("time [s]")
     axes[0].set_title(f"{diag.source}: {diag.verdict}")
@@ -140,17 +133,12 @@ def plot_names(diag: DatasetDiagnosis, stem: str) -> list[str]:
 def save_diagnosis_plots(diag: DatasetDiagnosis, folder: str | os.PathLike, stem: str,
                          unit: str = "") -> list[Path]:  # fmt: skip
     """Render and write the plots of one dataset atomically; returns the paths."""
-    from sysdiag.artifacts.atomic import atomic_output
-
     figures = [residual_figure(diag, unit)]
     if "cusum" in diag.series or "glr" in diag.series:
         figures.append(change_figure(diag))
     if "online" in diag.series:
         figures.append(online_figure(diag))
-    paths = []
-    for fig, name in zip(figures, plot_names(diag, stem), strict=True):
-        path = Path(folder) / name
-        with atomic_output(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=PNG_DPI)
-        paths.append(path)
-    return paths
+    return [
+        write_figure(fig, Path(folder) / name, dpi=PNG_DPI)
+        for fig, name in zip(figures, plot_names(diag, stem), strict=True)
+    ]

@@ -1,10 +1,11 @@
 """Modal plots for ``extract-params``: the LSCF stabilization chart and the pole-zero map.
 
-Rendering only: every number drawn comes from the core (:func:`sysdiag.modal.analysis.
-stabilization_chart_data`, :func:`sysdiag.pipeline.extract_params.pole_zero_data`). The figures
-are built on
-matplotlib's object API with the Agg canvas (no pyplot state, no display) and saved with an
-explicit ``format``, so a temporary path without a ``.png`` suffix (an atomic write) works.
+Rendering only: every number drawn comes from the core
+(:func:`sysdiag.modal.analysis.stabilization_chart_data`,
+:func:`sysdiag.params.modal.pole_zero_data`). The figures are built on matplotlib's object
+API with the Agg canvas (no pyplot state, no display) and saved with an explicit ``format``
+(:func:`sysdiag.plotting.common.save_figure`), so a temporary path without a ``.png`` suffix
+(an atomic write) works.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
+
+from sysdiag.plotting.common import save_figure
 
 #: Figure size in inches and resolution of the saved images.
 FIGSIZE = (8.0, 5.0)
@@ -40,6 +43,11 @@ def _figure(size):
     return fig
 
 
+def _save(fig, path, fmt: str) -> None:
+    fig.tight_layout()
+    save_figure(fig, path, fmt, dpi=DPI)
+
+
 def plot_stabilization(
     chart: dict, path: str | os.PathLike, fmt: str = "png", title: str | None = None
 ) -> None:
@@ -53,8 +61,8 @@ def plot_stabilization(
         ``selected_damping_ratio``, ``band_hz``).
     path : path-like
         Output file (any name; the format is ``fmt``).
-    fmt : str, optional
-        Image format passed to ``savefig``.
+    fmt : {"png", "svg"}, optional
+        Image format.
     title : str, optional
         Figure title.
     """
@@ -127,8 +135,7 @@ def plot_stabilization(
     )
     ax.set_title(title or "stabilization chart (LSCF / PolyMAX)")
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, format=fmt)
+    _save(fig, path, fmt)
 
 
 def plot_pole_zero(
@@ -139,16 +146,11 @@ def plot_pole_zero(
     Parameters
     ----------
     pz : dict
-        :func:`sysdiag.pipeline.extract_params.pole_zero_data` output: ``ts`` and ``pairs``
-        mapping each
-        ``"output/input"`` to ``poles`` and ``zeros`` (``[re, im]``) and ``non_minimum_phase``
-        (one bool per zero).
-    path : path-like
-        Output file (any name; the format is ``fmt``).
-    fmt : str, optional
-        Image format passed to ``savefig``.
-    title : str, optional
-        Figure title.
+        :func:`sysdiag.params.modal.pole_zero_data` output: ``ts`` and ``pairs`` mapping
+        each ``"output/input"`` to ``poles`` and ``zeros`` (``[re, im]``) and
+        ``non_minimum_phase`` (one bool per zero).
+    path, fmt, title
+        As for :func:`plot_stabilization`.
     """
     fig = _figure(PZ_FIGSIZE)
     ax = fig.add_subplot(1, 1, 1)
@@ -214,5 +216,4 @@ def plot_pole_zero(
     ax.set_title(title or ("pole-zero map" + (f" (ts {ts:g} s)" if ts else "")))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper right", fontsize=7, framealpha=0.9)
-    fig.tight_layout()
-    fig.savefig(path, format=fmt)
+    _save(fig, path, fmt)

@@ -10,7 +10,7 @@ Everything drawn comes from the report (no metric is computed here):
 * ``pole_zero.png`` -- poles and zeros of every channel pair with the unit circle.
 
 Figures are :class:`matplotlib.figure.Figure` objects (no pyplot state), each written
-atomically through :func:`sysdiag.plotting.bode.save_figure`.
+atomically through :func:`sysdiag.plotting.common.write_figure`.
 """
 
 from __future__ import annotations
@@ -167,8 +167,7 @@ def write_validation_plots(report, folder: str | os.PathLike) -> list[Path]:
     list of Path
         The files written.
     """
-    from sysdiag.artifacts.atomic import atomic_output
-    from sysdiag.plotting.bode import save_figure
+    from sysdiag.plotting.common import write_figure
 
     folder = Path(folder)
     horizon = report.tests["fit"].details.get("horizon", 1)
@@ -178,10 +177,4 @@ def write_validation_plots(report, folder: str | os.PathLike) -> list[Path]:
         if any("_series" in v for v in r.psd.values()):
             figures.append((f"psd_{_safe(r.name)}.png", psd_figure(r)))
     figures.append(("pole_zero.png", pole_zero_figure(report)))
-    written = []
-    for name, fig in figures:
-        path = folder / name
-        with atomic_output(path) as tmp:
-            save_figure(fig, tmp, "png")
-        written.append(path)
-    return written
+    return [write_figure(fig, folder / name) for name, fig in figures]

@@ -45,6 +45,8 @@ from sysdiag.shaping.design import Shaper, TargetMode, theory_residual, undamped
 #: Smallest zero-padded FFT length of the spectrum searched for the response's peaks (at least
 #: eight times the record).
 PEAK_GRID = 16384
+#: Frequencies of the response spectra of :func:`response_spectra` (the plots').
+SPECTRUM_POINTS = 2000
 
 
 @dataclass
@@ -105,6 +107,18 @@ def spectrum(y: np.ndarray, f_hz, ts: float) -> np.ndarray:
     k = np.arange(dy.size)
     f = np.atleast_1d(np.asarray(f_hz, dtype=float))
     return np.abs(np.exp(-2j * np.pi * np.outer(f, k) * ts) @ dy)
+
+
+def response_spectra(runs, ts: float, n_points: int = SPECTRUM_POINTS) -> tuple:
+    """:func:`spectrum` of every run's response on ``n_points`` frequencies up to Nyquist.
+
+    Returns
+    -------
+    (ndarray, list of ndarray)
+        The frequencies in Hz (0 Hz excluded) and one magnitude per run, in order.
+    """
+    f = np.linspace(0.0, 0.5 / ts, n_points + 1)[1:]
+    return f, [spectrum(r.y, f, ts) for r in runs]
 
 
 def report_frequencies(plant: Plant, y_unshaped: np.ndarray, cfg: ShapeConfig) -> list[dict]:

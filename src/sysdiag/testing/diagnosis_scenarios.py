@@ -9,7 +9,10 @@ for the nozzle, ARMAX(4,4,1,1) for the twin rotor) on its own healthy record, so
 are those of the method and not of one lucky or unlucky baseline (``fixed_baseline=True``
 keeps one baseline for all runs: the rates are then conditional on it).
 
-Used by the scenario tests and by ``benchmarks/diagnose_scenarios.py``.
+Test and benchmark support, not public API: used by ``tests/unit/test_diagnosis*.py`` and
+``benchmarks/diagnose_scenarios.py`` only. Nothing in the package imports it (the import-linter
+layers put :mod:`sysdiag.testing` beside :mod:`sysdiag.pipeline`, above every core package),
+and its names and defaults may change with the tests.
 """
 
 from __future__ import annotations
@@ -83,8 +86,8 @@ def trms_record(seed: int, faults=None) -> IOData:
 def baseline(system: str, seed: int) -> Model:
     """A baseline identified on one healthy record of ``system`` ("nozzle" or "trms")."""
     if system == "nozzle":
-        return fit(nozzle_record(seed), NOZZLE_IDENTIFY)[0]
-    return fit(trms_record(seed), TRMS_IDENTIFY)[0]
+        return fit(nozzle_record(seed), NOZZLE_IDENTIFY).model
+    return fit(trms_record(seed), TRMS_IDENTIFY).model
 
 
 @dataclass

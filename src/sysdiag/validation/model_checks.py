@@ -41,6 +41,7 @@ import math
 import numpy as np
 from scipy import signal
 
+from sysdiag.model.poles import pole_modes
 from sysdiag.model.types import Model
 
 SIGNIFICANT_ENERGY = 1e-3
@@ -90,11 +91,6 @@ def significant_poles(num: np.ndarray, den: np.ndarray) -> tuple[np.ndarray, np.
     finite = np.isfinite(energy)
     top = float(np.max(energy[finite])) if np.any(finite) else 0.0
     return poles, p[~finite | (energy >= SIGNIFICANT_ENERGY * top)]
-
-
-def continuous(p: np.ndarray, ts: float) -> np.ndarray:
-    """``s = ln(z) / ts`` (poles on the negative real axis map to the Nyquist line)."""
-    return np.log(np.asarray(p, dtype=complex)) / ts
 
 
 def bandwidth_3db(
@@ -178,7 +174,8 @@ def sampling_diagnosis(model: Model, weights: np.ndarray | None = None) -> dict:
             num, den = _pair_polys(model, i, j)
             _, sig = significant_poles(num, den)
             bw3 = bandwidth_3db(num, den, ts, f_ref)
-            fastest = float(np.max(np.abs(continuous(sig, ts)))) / (2 * np.pi) if sig.size else None
+            wn_sig = pole_modes(sig, ts).wn_rad_s
+            fastest = float(np.max(wn_sig)) / (2 * np.pi) if sig.size else None
             bw, how = (bw3, "-3 dB") if bw3 is not None else (fastest, "fastest pole")
             name = f"{model.outputs[i].name}/{model.inputs[j].name}"
             used = weights is None or weights[i, j] >= NEGLIGIBLE_PAIR
@@ -218,8 +215,7 @@ def sampling_diagnosis(model: Model, weights: np.ndarray | None = None) -> dict:
         if dist_one is not None and dist_one < ONE_DISTANCE:
             reasons.append(f"all significant poles within {ONE_DISTANCE:g} of z = 1")
         diagnosis = "too_fast" if reasons else "adequate"
-    s = continuous(sig, ts) if sig.size else np.zeros(0)
-    wn = np.abs(s)
+    wn = pole_modes(sig, ts).wn_rad_s
     wn = wn[wn >= 2 * np.pi * (f_ref or 0.0)]
     tau = float(1.0 / np.min(wn)) if wn.size and np.min(wn) > 0 else None
     rec = RATE_PER_BANDWIDTH * bw

@@ -15,9 +15,10 @@ sum_d N_d``. The per-record correlations are reported too.
 * whiteness: for white residuals each ``r_ee(k)`` is about normal with variance ``1/N``
   (``N = sum_d N_d``), independent over lags; the band is ``+-z/sqrt(N)``, ``z`` the two-sided
   normal quantile at the confidence level. The test fails when the Ljung-Box statistic
-  ``Q = sum_k r_ee(k)^2 / var0(k)`` (``var0(k) = (N - k) / (N (N + 2))`` for one record, the
-  sum of ``(N_d / N)^2`` times it for several) exceeds its chi-square quantile at
-  ``ljung_box_alpha`` with ``M - (noise parameters)`` degrees of freedom, or when more lags than
+  ``Q = sum_k r_ee(k)^2 / var0(k)`` (:func:`sysdiag.stats.whiteness.ljung_box`: ``var0(k) =
+  (N - k) / (N (N + 2))`` for one record, the sum of ``(N_d / N)^2`` times it for several)
+  exceeds its chi-square quantile at ``ljung_box_alpha`` with ``M - (noise parameters)``
+  degrees of freedom (the noise model was fitted to these residuals), or when more lags than
   chance allows fall outside the band: the ``confidence`` quantile of ``Binomial(M, 1 -
   confidence)``, unless ``max_lags_outside`` is set.
 * independence: for white residuals independent of the input, the vector of ``r_eu(k)`` over
@@ -43,6 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import linalg, stats
+
+from sysdiag.stats.whiteness import autocorrelation, ljung_box
 
 #: Smallest number of residual samples a record needs to enter the tests.
 MIN_SAMPLES = 8
@@ -78,18 +81,6 @@ def allowed_outside(n_lags: int, confidence: float, override: int | None = None)
     return int(stats.binom.ppf(confidence, n_lags, 1.0 - confidence))
 
 
-def autocorrelation(e: np.ndarray, max_lag: int) -> np.ndarray:
-    """``r_ee(1..M)`` of a demeaned signal (see the module docstring)."""
-    e = e - e.mean()
-    den = float(e @ e)
-    out = np.zeros(max_lag)
-    if den <= 0.0:
-        return out
-    for k in range(1, min(max_lag, e.size - 1) + 1):
-        out[k - 1] = float(e[k:] @ e[:-k]) / den
-    return out
-
-
 def crosscorrelation(e: np.ndarray, u: np.ndarray, max_lag: int) -> np.ndarray:
     """``r_eu(-M..M)`` (index ``k + M``) of demeaned signals (see the module docstring)."""
     e = e - e.mean()
@@ -110,15 +101,6 @@ def crosscorrelation(e: np.ndarray, u: np.ndarray, max_lag: int) -> np.ndarray:
 def _pool(values: list[np.ndarray], weights: list[int]) -> np.ndarray:
     w = np.asarray(weights, dtype=float)
     return np.tensordot(w / w.sum(), np.asarray(values), axes=1)
-
-
-def _ljung_box_var(ns: list[int], max_lag: int) -> np.ndarray:
-    n_tot = float(sum(ns))
-    k = np.arange(1, max_lag + 1)
-    var = np.zeros(max_lag)
-    for n in ns:
-        var += (n / n_tot) ** 2 * np.maximum(n - k, 1) / (n * (n + 2.0))
-    return var
 
 
 def whiteness(segments: list[Segment], max_lag: int, cfg, n_noise: int) -> dict:
@@ -148,11 +130,9 @@ def whiteness(segments: list[Segment], max_lag: int, cfg, n_noise: int) -> dict:
     band = z_value(cfg.confidence) / np.sqrt(n_tot)
     outside = [k + 1 for k in range(max_lag) if abs(acf[k]) > band]
     allowed = allowed_outside(max_lag, cfg.confidence, cfg.max_lags_outside)
-    q = float(np.sum(acf**2 / _ljung_box_var(ns, max_lag)))
-    dof = max(max_lag - int(n_noise), 1)
-    p_value = float(stats.chi2.sf(q, dof))
+    lb = ljung_box(acf, ns, n_params=n_noise, alpha=cfg.ljung_box_alpha)
     failed_by = []
-    if p_value < cfg.ljung_box_alpha:
+    if lb.p_value < cfg.ljung_box_alpha:
         failed_by.append("ljung_box")
     if len(outside) > allowed:
         failed_by.append("lags_outside")
@@ -163,10 +143,10 @@ def whiteness(segments: list[Segment], max_lag: int, cfg, n_noise: int) -> dict:
         "lags_outside": outside,
         "n_outside": len(outside),
         "max_lags_outside": allowed,
-        "ljung_box": q,
-        "ljung_box_threshold": float(stats.chi2.isf(cfg.ljung_box_alpha, dof)),
-        "dof": dof,
-        "p_value": p_value,
+        "ljung_box": lb.statistic,
+        "ljung_box_threshold": lb.threshold,
+        "dof": lb.dof,
+        "p_value": lb.p_value,
         "n_samples": n_tot,
         "passed": not failed_by,
         "failed_by": failed_by,

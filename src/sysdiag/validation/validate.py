@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sysdiag.data import IOData
+from sysdiag.data import IOData, check_like, same_ts
 from sysdiag.errors import InputDataError
 from sysdiag.model.simulate import prediction_start, residuals
 from sysdiag.model.types import Model
@@ -57,9 +57,6 @@ from sysdiag.validation.signals import coherence_check, fit_metrics, psd_compari
 from sysdiag.validation.verdict import TestResult, build_notes, build_tests
 
 __all__ = ["DatasetResult", "TestResult", "ValidationReport", "validate"]
-
-#: Relative tolerance on a dataset's sample time against the model's.
-TS_REL_TOL = 1e-6
 
 
 @dataclass
@@ -313,16 +310,14 @@ def _orders(model: Model):
 
 
 def _check_compatible(model: Model, data: IOData, name: str) -> None:
-    if data.u.shape[1] != model.n_inputs or data.y.shape[1] != model.n_outputs:
-        raise InputDataError(
-            f"{name}: has {data.u.shape[1]} input(s) and {data.y.shape[1]} output(s), the model "
-            f"{model.n_inputs} and {model.n_outputs}"
-        )
-    if abs(data.ts - model.ts) > TS_REL_TOL * model.ts:
-        raise InputDataError(
-            f"{name}: sample time {data.ts:g} s differs from the model's {model.ts:g} s",
-            hint="validate on data sampled like the estimation data",
-        )
+    """Refuse a record with other channel counts or sample time than the model, or with
+    non-finite samples; a sample time that differs gets a hint."""
+    try:
+        check_like(data, model.n_inputs, model.n_outputs, model.ts, name, "the model's")
+    except InputDataError as err:
+        if not same_ts(data.ts, model.ts):
+            err.hint = "validate on data sampled like the estimation data"
+        raise
     if not (np.all(np.isfinite(data.u)) and np.all(np.isfinite(data.y))):
         raise InputDataError(f"{name}: the data contain NaN or infinite values")
 

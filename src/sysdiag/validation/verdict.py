@@ -43,28 +43,46 @@ def _worst(items: dict, key: str) -> tuple[str, dict]:
     return min(items.items(), key=lambda kv: kv[1][key])
 
 
+def _residual_test(per_channel: dict, statistic: str, threshold: str, **details) -> TestResult:
+    """A residual test over every channel: the statistic and threshold of the channel with the
+    smallest p-value, passed when every channel passes."""
+    name, worst = _worst(per_channel, "p_value")
+    return TestResult(
+        worst[statistic],
+        worst[threshold],
+        all(v["passed"] for v in per_channel.values()),
+        details={"channel": name, **details, **_scalar_items(worst)},
+    )
+
+
 def build_tests(model, cfg, results, pooled, sampling) -> dict[str, TestResult]:
+    """Every test of the report from the per-dataset results and the pooled residual tests.
+
+    Parameters
+    ----------
+    model : Model
+        The validated model (stability, minimum phase, parameter significance).
+    cfg : ValidateConfig
+        Thresholds.
+    results : list of DatasetResult
+        Per-record results (fit, PSD, coherence).
+    pooled : dict
+        ``whiteness`` per output and ``independence`` per output/input pair.
+    sampling : dict
+        :func:`~sysdiag.validation.model_checks.sampling_diagnosis`.
+
+    Returns
+    -------
+    dict of str to TestResult
+        Keyed by test name (``required`` not yet set).
+    """
     tests: dict[str, TestResult] = {}
     white = pooled["whiteness"]
-    name, w = _worst(white, "p_value")
-    tests["whiteness"] = TestResult(
-        w["ljung_box"],
-        w["ljung_box_threshold"],
-        all(v["passed"] for v in white.values()),
-        details={"channel": name, "per_output": white, **_scalar_items(w)},
-    )
+    tests["whiteness"] = _residual_test(white, "ljung_box", "ljung_box_threshold", per_output=white)
     indep = pooled["independence"]
-    name, d = _worst(indep, "p_value")
-    tests["independence"] = TestResult(
-        d["statistic"],
-        d["threshold"],
-        all(v["passed"] for v in indep.values()),
-        details={
-            "channel": name,
-            "feedback_suspected": any(v["feedback"]["suspected"] for v in indep.values()),
-            "per_pair": indep,
-            **_scalar_items(d),
-        },
+    suspected = any(v["feedback"]["suspected"] for v in indep.values())
+    tests["independence"] = _residual_test(
+        indep, "statistic", "threshold", feedback_suspected=suspected, per_pair=indep
     )
     fb_name, fb = min(indep.items(), key=lambda kv: kv[1]["feedback"]["p_value"])
     tests["feedback"] = TestResult(
@@ -153,6 +171,8 @@ def _coherence_test(cfg, results) -> TestResult:
 
 
 def build_notes(tests: dict[str, TestResult], sampling: dict) -> list[str]:
+    """The report's notes: suspected feedback, non-minimum phase, instability, a poor sampling
+    rate, insignificant parameters, unmatched PSD peaks (one sentence each)."""
     notes = []
     if tests["independence"].details.get("feedback_suspected"):
         fb = tests["feedback"].details

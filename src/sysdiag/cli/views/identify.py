@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 from rich.table import Table
 
+from sysdiag.cli.views.format import number
+from sysdiag.model.poles import pole_modes
+
 MAX_PARAMETER_ROWS = 40
+#: A pole is real when ``|Im z| <= REAL_POLE_TOL * max(1, |Re z|)``.
+REAL_POLE_TOL = 1e-9
 
 
 def model_tables(result: dict) -> list[Table]:
@@ -20,17 +22,6 @@ def model_tables(result: dict) -> list[Table]:
     if result.get("grid"):
         tables.append(_grid(result["grid"]))
     return tables
-
-
-def _fmt(x, spec=".5g") -> str:
-    if x is None:
-        return "-"
-    if isinstance(x, (list, tuple)):
-        return ", ".join(_fmt(v, spec) for v in x)
-    try:
-        return format(float(x), spec)
-    except (TypeError, ValueError):
-        return str(x)
 
 
 def _summary(model, path) -> Table:
@@ -54,7 +45,7 @@ def _summary(model, path) -> Table:
         "fit_percent_simulation",
     ):
         if key in fit:
-            table.add_row(key, _fmt(fit[key]))
+            table.add_row(key, number(fit[key], ".5g"))
     for key in ("method", "iterations", "converged", "estimated_delays"):
         if key in model.info:
             table.add_row(key, str(model.info[key]))
@@ -74,7 +65,7 @@ def _parameters(model) -> Table:
             break
         s = None if std is None else std[k]
         ratio = None if s is None or s == 0 else abs(value) / s
-        table.add_row(name, _fmt(value), _fmt(s), _fmt(ratio, ".3g"))
+        table.add_row(name, number(value, ".5g"), number(s, ".5g"), number(ratio, ".3g"))
     return table
 
 
@@ -83,37 +74,25 @@ def _poles(model) -> Table:
     for col in ("pair", "pole", "|z|", "fn (Hz)", "zeta", "tau (s)"):
         table.add_column(col, justify="left" if col in ("pair", "pole") else "right")
     for pair, pz in model.poles_zeros().items():
-        for re, im in pz["poles"]:
-            if abs(im) <= 1e-9 * max(1.0, abs(re)):
-                tau = -model.ts / math.log(re) if 0 < re < 1 else None
+        modes = pole_modes([complex(re, im) for re, im in pz["poles"]], model.ts)
+        for k, (re, im) in enumerate(pz["poles"]):
+            if abs(im) <= REAL_POLE_TOL * max(1.0, abs(re)):
+                # Only a stable lag gets a time constant; the note says what the others are.
+                tau = float(modes.tau_s[k]) if 0 < re < 1 else None
                 note = "integrator" if re == 1 else ("no continuous equivalent" if re <= 0 else "-")
-                table.add_row(
-                    pair, f"{re:.5f} (real)", f"{abs(re):.5f}", "-", note, _fmt(tau, ".4g")
-                )
+                table.add_row(pair, f"{re:.5f} (real)", f"{abs(re):.5f}", "-", note, number(tau))
                 continue
             if im < 0:
                 continue
-            z = complex(re, im)
-            fn, zeta = _modal(z, model.ts)
             table.add_row(
                 pair,
                 f"{re:.5f} + {im:.5f}j",
-                f"{abs(z):.5f}",
-                _fmt(fn, ".5g"),
-                _fmt(zeta, ".4g"),
+                f"{abs(complex(re, im)):.5f}",
+                number(float(modes.fn_hz[k]), ".5g"),
+                number(float(modes.zeta[k])),
                 "-",
             )
     return table
-
-
-def _modal(z: complex, ts: float):
-    if abs(z) == 0:
-        return None, None
-    s = np.log(z) / ts
-    wn = abs(s)
-    if wn == 0:
-        return 0.0, None
-    return wn / (2 * math.pi), -s.real / wn
 
 
 def _grid(rows: list[dict]) -> Table:
@@ -144,7 +123,7 @@ def _grid(rows: list[dict]) -> Table:
     for r in rows:
         cells = []
         for k in keys:
-            text = _fmt(r.get(k), ".6g")
+            text = number(r.get(k), ".6g")
             if k in best and r.get(k) is not None and r.get(k) == best[k]:
                 text = f"[bold]{text}*[/bold]"
             cells.append(text)

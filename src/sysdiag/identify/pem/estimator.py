@@ -45,30 +45,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.signal import lfilter
+from threadpoolctl import threadpool_limits
 
-from sysdiag.data import IOData
-from sysdiag.errors import ConfigError, EstimationError, InputDataError
+from sysdiag.data import IOData, check_records
+from sysdiag.errors import ConfigError, EstimationError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.criteria import information_criteria, nrmse_fit
-from sysdiag.identify.pem.predictor import (
-    Orders,
-    Polys,
-    combine,
-    errors,
-    gradient_signals,
-    pack,
-    stabilize,
-    triangularize,
-    unpack,
-)
+from sysdiag.identify.pem.predictor import combine, gradient_signals, stabilize, triangularize
 from sysdiag.identify.pem.start import initial_polys
-from sysdiag.model.types import Model, PolyBlock
-
-try:  # limits BLAS threads during the fit; without it the fit simply runs unrestricted
-    from threadpoolctl import threadpool_limits
-except ImportError:  # pragma: no cover - optional
-    threadpool_limits = None
+from sysdiag.model.predictor import one_step_errors, simulate_block
+from sysdiag.model.types import Model, PolyBlock, PolyOrders
 
 PEM_STRUCTURES = ("armax", "oe", "bj", "poly")
 #: Orders each structure needs, and orders it does not have (must be unset or 0).
@@ -105,7 +91,7 @@ class SearchResult:
     """Outcome of :func:`minimize` for one output."""
 
     theta: np.ndarray
-    polys: Polys
+    polys: PolyBlock
     errors: list[np.ndarray]
     sse: float
     n_samples: int
@@ -118,7 +104,7 @@ class SearchResult:
     stabilized_steps: int = 0
 
 
-def orders_from_config(cfg: IdentifyConfig, n_inputs: int) -> Orders:
+def orders_from_config(cfg: IdentifyConfig, n_inputs: int) -> PolyOrders:
     """The block orders of a PEM structure from the config.
 
     Parameters
@@ -131,7 +117,7 @@ def orders_from_config(cfg: IdentifyConfig, n_inputs: int) -> Orders:
 
     Returns
     -------
-    Orders
+    PolyOrders
 
     Raises
     ------
@@ -169,7 +155,7 @@ def orders_from_config(cfg: IdentifyConfig, n_inputs: int) -> Orders:
     nb, nf, nk = per_input("nb", 0), per_input("nf", 0), per_input("nk", DEFAULT_NK)
     if any(f > 0 and b == 0 for b, f in zip(nb, nf, strict=True)):
         raise ConfigError("identify.nf > 0 for an input with nb = 0 (no B to divide by F)")
-    return Orders(int(cfg.na or 0), nb, int(cfg.nc or 0), int(cfg.nd or 0), nf, nk)
+    return PolyOrders(int(cfg.na or 0), nb, int(cfg.nc or 0), int(cfg.nd or 0), nf, nk)
 
 
 def _nonzero(v) -> bool:
@@ -178,17 +164,17 @@ def _nonzero(v) -> bool:
     return any(int(x) != 0 for x in ([v] if isinstance(v, int) else v))
 
 
-def _evaluate(theta: np.ndarray, orders: Orders, records):
-    polys = unpack(theta, orders)
-    evals = [errors(polys, orders, u, y) for u, y in records]
+def _evaluate(theta: np.ndarray, orders: PolyOrders, records):
+    polys = PolyBlock.from_parameters(theta, orders)
+    evals = [one_step_errors(polys, u, y) for u, y in records]
     sse = math.fsum(float(np.dot(e, e)) for e, _, _ in evals)
     return polys, evals, sse
 
 
-def _factor(polys: Polys, orders: Orders, records, evals) -> tuple[np.ndarray, np.ndarray]:
+def _factor(polys: PolyBlock, records, evals) -> tuple[np.ndarray, np.ndarray]:
     blocks, cols = [], None
     for (u, y), (e, ws, v) in zip(records, evals, strict=True):
-        parts = gradient_signals(polys, orders, u, y, e, ws, v)
+        parts = gradient_signals(polys, u, y, e, ws, v)
         cols = parts.columns
         blocks += triangularize(parts, e)
     return combine(blocks, cols)
@@ -214,7 +200,7 @@ def _damped_step(r: np.ndarray, qte: np.ndarray, scale: np.ndarray, lam: float) 
 
 def minimize(
     theta0: np.ndarray,
-    orders: Orders,
+    orders: PolyOrders,
     records,
     max_iter: int,
     tol: float,
@@ -226,7 +212,7 @@ def minimize(
     ----------
     theta0 : ndarray
         Start point (``a, b_j, c, d, f_j``); stabilised before use.
-    orders : Orders
+    orders : PolyOrders
         Orders of the block.
     records : list of (ndarray, ndarray)
         ``(u_rows (nu, N), y (N,))`` per record.
@@ -247,8 +233,8 @@ def minimize(
     EstimationError
         Non-finite loss at the start point, or no decrease at all from it.
     """
-    polys, changed = stabilize(unpack(theta0, orders))
-    theta = pack(polys)
+    polys, changed = stabilize(PolyBlock.from_parameters(theta0, orders))
+    theta = polys.parameter_vector()
     polys, evals, sse = _evaluate(theta, orders, records)
     n0 = orders.n_start
     n = sum(y.size - n0 for _, y in records)
@@ -260,7 +246,7 @@ def minimize(
     history, lam, it, warnings = [sse / n], LM_LAMBDA0, 0, []
     converged, reason, n_stab = False, "", int(changed)
     while True:
-        r, qte = _factor(polys, orders, records, evals)
+        r, qte = _factor(polys, records, evals)
         expected = _expected_improvement(r, qte) / sse if sse > 0 else 0.0
         if expected < tol:
             converged, reason = True, "expected improvement below tol"
@@ -278,8 +264,8 @@ def minimize(
         accepted = False
         while lam <= LM_LAMBDA_MAX:
             p = _damped_step(r, qte, scale, lam)
-            trial, moved = stabilize(unpack(theta + p, orders))
-            t_theta = pack(trial)
+            trial, moved = stabilize(PolyBlock.from_parameters(theta + p, orders))
+            t_theta = trial.parameter_vector()
             with np.errstate(all="ignore"):
                 t_polys, t_evals, t_sse = _evaluate(t_theta, orders, records)
             if math.isfinite(t_sse) and t_sse < sse:
@@ -311,7 +297,7 @@ def minimize(
         if progress is not None:
             progress(it, max_iter)
         if rel < tol and lam_used <= LM_UNDAMPED:
-            r, qte = _factor(polys, orders, records, evals)
+            r, qte = _factor(polys, records, evals)
             converged, reason = True, "relative loss change below tol"
             break
     return SearchResult(
@@ -374,27 +360,9 @@ def covariance(r: np.ndarray, sigma2: float, names: list[str]) -> np.ndarray:
 
 
 def _as_records(datas: IOData | list[IOData]) -> list[IOData]:
-    recs = datas if isinstance(datas, list | tuple) else [datas]
-    if not recs:
-        raise InputDataError("PEM needs at least one record")
-    first = recs[0]
-    for i, d in enumerate(recs[1:], start=2):
-        if d.u.shape[1] != first.u.shape[1] or d.y.shape[1] != first.y.shape[1]:
-            raise InputDataError(f"record {i} has other channels than record 1")
-        if not math.isclose(d.ts, first.ts, rel_tol=1e-9):
-            raise InputDataError(f"record {i} has ts = {d.ts} s, record 1 ts = {first.ts} s")
-    return list(recs)
-
-
-def _simulate(block: PolyBlock, u_rows: np.ndarray) -> np.ndarray:
-    out = np.zeros(u_rows.shape[1])
-    for j in range(len(block.B)):
-        if block.B[j].size == 0:
-            continue
-        num, den = block.transfer(j)
-        with np.errstate(all="ignore"):
-            out += lfilter(num, den, u_rows[j])
-    return out
+    recs = list(datas) if isinstance(datas, list | tuple) else [datas]
+    check_records(recs)
+    return recs
 
 
 def _finite_list(values) -> list[float | None]:
@@ -414,7 +382,8 @@ def fit_pem(
     cfg : IdentifyConfig
         ``structure`` in ``"armax"`` (``na, nb, nc, nk``), ``"oe"`` (``nb, nf, nk``),
         ``"bj"`` (``nb, nc, nd, nf, nk``), ``"poly"`` (any); ``max_iter``, ``tol``, ``init``
-        (``"auto"``, ``"smb"``, ``"iv"``, ``"arx"``; see :func:`pem_init.initial_polys`).
+        (``"auto"``, ``"smb"``, ``"iv"``, ``"arx"``; see
+        :func:`~sysdiag.identify.pem.start.initial_polys`).
     progress : callable, optional
         ``progress(iteration, max_iter)`` after every iteration (of each output in turn).
 
@@ -440,8 +409,6 @@ def fit_pem(
         Too few samples, non-finite loss, no decrease from the start point, or a singular
         Jacobian at the estimate (see the module docstring).
     """
-    if threadpool_limits is None:  # pragma: no cover - optional
-        return _fit(datas, cfg, progress)
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
         return _fit(datas, cfg, progress)
 
@@ -472,9 +439,8 @@ def _fit(datas, cfg: IdentifyConfig, progress: Progress | None) -> Model:
             )
         with np.errstate(all="ignore"):
             start, used = initial_polys(cfg.structure, orders, records, cfg.init)
-        res = minimize(pack(start), orders, records, cfg.max_iter, cfg.tol, progress)
-        p = res.polys
-        block = PolyBlock(p.A, p.B, p.C, p.D, p.F, list(orders.nk))
+        res = minimize(start.parameter_vector(), orders, records, cfg.max_iter, cfg.tol, progress)
+        block = res.polys
         sigma2 = res.sse / (res.n_samples - d)
         covs.append(covariance(res.r, sigma2, block.parameter_names(i, ny)))
         blocks.append(block)
@@ -486,9 +452,11 @@ def _fit(datas, cfg: IdentifyConfig, progress: Progress | None) -> Model:
 def _build_model(cfg, recs, u_rows, blocks, results, covs, inits) -> Model:
     ny, d = len(blocks), covs[0].shape[0]
     e = np.column_stack([np.concatenate(r.errors) for r in results])
-    n0 = len(blocks[0].A) - 1 + len(blocks[0].D) - 1
+    n0 = blocks[0].poly_orders.n_start
     y = np.vstack([r.y[n0:] for r in recs])
-    y_sim = np.column_stack([np.concatenate([_simulate(b, u) for u in u_rows]) for b in blocks])
+    y_sim = np.column_stack(
+        [np.concatenate([simulate_block(b, u.T) for u in u_rows]) for b in blocks]
+    )
     fit = information_criteria(e, d * ny)
     pred = _finite_list(nrmse_fit(y, y - e))
     with np.errstate(all="ignore"):

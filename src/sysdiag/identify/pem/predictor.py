@@ -1,20 +1,8 @@
-"""One-step predictor of the general polynomial model and its exact gradient.
+"""Exact gradient of the polynomial one-step predictor, and the stability projection.
 
-For one output of the model ``A y = sum_j B_j / F_j q^-nk_j u_j + C / D e`` the prediction
-error is::
-
-    w_j = B_j / F_j q^-nk_j u_j        (simulated contribution of input j, from rest)
-    v   = A y - sum_j w_j
-    g   = D v,  set to 0 for t < n0 = na + nd
-    e   = g / C                         (from rest)
-
-all with ``scipy.signal.lfilter`` and zero initial conditions, record by record. The first
-``n0 = na + nd`` samples of ``D A y`` would need outputs from before the record; rather than
-inventing zeros for them (which injects a start-up error of the size of the *output* noise,
-not of the innovations, and drags ``C`` towards the unit circle when the noise is strongly
-coloured), the predictor starts at ``t = n0`` with ``1/C`` at rest and ``e(t < n0) = 0``.
-The loss is the sum of ``e(t)^2`` over ``t >= n0`` (only ``N - n0`` samples count). OE has
-``n0 = 0``: plain zero initial conditions.
+The prediction errors ``e`` of one output (and the intermediate ``w_j``, ``v``) are those of
+:func:`sysdiag.model.predictor.one_step_errors`, zero for ``t < n0 = na + nd``; the loss is the
+sum of ``e(t)^2`` over ``t >= n0`` (only ``N - n0`` samples count).
 
 Gradient (parameters ordered ``a, b_j, c, d, f_j`` as in :mod:`sysdiag.model.types`): with ``M`` the
 mask ``t >= n0`` and ``L`` the filter ``1/C`` from rest, ``de/dtheta = L M dg/dtheta`` and::
@@ -40,94 +28,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter, lfiltic
 
+from sysdiag.model.types import PolyBlock
+
 #: Rows of the Jacobian triangularised at a time (keeps the work in cache and memory bounded).
 QR_CHUNK = 8192
 #: Largest root radius allowed in C, D and F; roots beyond are reflected or pulled inside.
 STABILITY_RADIUS = 1.0 - 1e-7
 #: Relative size below which the free responses of 1/C count as decayed.
 PHI_TOL = 1e-18
-
-
-@dataclass(frozen=True)
-class Orders:
-    """Orders of one output block (``nb``, ``nf``, ``nk`` one entry per input)."""
-
-    na: int
-    nb: tuple[int, ...]
-    nc: int
-    nd: int
-    nf: tuple[int, ...]
-    nk: tuple[int, ...]
-
-    @property
-    def n_inputs(self) -> int:
-        """Number of inputs."""
-        return len(self.nb)
-
-    @property
-    def n_params(self) -> int:
-        """Number of free parameters of the block."""
-        return self.na + sum(self.nb) + self.nc + self.nd + sum(self.nf)
-
-    @property
-    def has_noise_filter(self) -> bool:
-        """Whether the predictor filters through ``D / C``."""
-        return self.nc > 0 or self.nd > 0
-
-    @property
-    def n_start(self) -> int:
-        """First sample ``n0 = na + nd`` of the prediction errors (see the module docstring)."""
-        return self.na + self.nd
-
-
-@dataclass
-class Polys:
-    """The polynomials of one block (monic ``A, C, D, F_j``; ``B_j`` from its first tap)."""
-
-    A: np.ndarray
-    B: list[np.ndarray]
-    C: np.ndarray
-    D: np.ndarray
-    F: list[np.ndarray]
-
-
-def unpack(theta: np.ndarray, orders: Orders) -> Polys:
-    """Split a parameter vector ``a, b_j, c, d, f_j`` into polynomials.
-
-    Parameters
-    ----------
-    theta : ndarray, shape (d,)
-        Parameters in the order of :mod:`sysdiag.model.types`.
-    orders : Orders
-        Orders of the block.
-
-    Returns
-    -------
-    Polys
-        Polynomial coefficient arrays (copies).
-    """
-    theta = np.asarray(theta, dtype=float)
-    pos = 0
-
-    def take(n: int) -> np.ndarray:
-        nonlocal pos
-        out = theta[pos : pos + n].copy()
-        pos += n
-        return out
-
-    one = np.ones(1)
-    a = np.concatenate([one, take(orders.na)])
-    b = [take(n) for n in orders.nb]
-    c = np.concatenate([one, take(orders.nc)])
-    d = np.concatenate([one, take(orders.nd)])
-    f = [np.concatenate([one, take(n)]) for n in orders.nf]
-    return Polys(a, b, c, d, f)
-
-
-def pack(p: Polys) -> np.ndarray:
-    """Inverse of :func:`unpack`: the free parameters ``a, b_j, c, d, f_j`` as one vector."""
-    parts = [p.A[1:], *p.B, p.C[1:], p.D[1:], *(f[1:] for f in p.F)]
-    return np.concatenate([np.asarray(x, dtype=float) for x in parts])
 
 
 def stabilize_poly(poly: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -168,13 +76,13 @@ def stabilize_poly(poly: np.ndarray) -> tuple[np.ndarray, bool]:
     return np.real(np.poly(roots)), True
 
 
-def stabilize(p: Polys) -> tuple[Polys, bool]:
+def stabilize(p: PolyBlock) -> tuple[PolyBlock, bool]:
     """Stabilise ``C``, ``D`` and every ``F_j`` (the filters the predictor inverts or uses).
 
     Returns
     -------
-    Polys
-        Stabilised polynomials.
+    PolyBlock
+        Stabilised polynomials (``A``, ``B`` and the delays as they were).
     bool
         Whether any root was moved.
     """
@@ -185,66 +93,7 @@ def stabilize(p: Polys) -> tuple[Polys, bool]:
         f2, ch = stabilize_poly(f)
         fs.append(f2)
         ch_f = ch_f or ch
-    return Polys(p.A, p.B, c, d, fs), ch_c or ch_d or ch_f
-
-
-def simulate_input(b: np.ndarray, f: np.ndarray, nk: int, u: np.ndarray) -> np.ndarray:
-    """``B / F q^-nk u`` from rest.
-
-    Parameters
-    ----------
-    b, f : ndarray
-        Numerator (from its first tap) and monic denominator in ``q^-1``.
-    nk : int
-        Delay in samples.
-    u : ndarray, shape (N,)
-        Input.
-
-    Returns
-    -------
-    ndarray, shape (N,)
-        The filtered, delayed input (zeros when ``b`` is empty).
-    """
-    n = u.size
-    w = np.zeros(n)
-    if b.size and nk < n:
-        w[nk:] = lfilter(b, f, u[: n - nk])
-    return w
-
-
-def errors(
-    p: Polys, orders: Orders, u_rows: np.ndarray, y: np.ndarray
-) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
-    """Prediction errors of one record.
-
-    Parameters
-    ----------
-    p : Polys
-        Model polynomials (``C`` must be stable for the errors to stay bounded).
-    orders : Orders
-        Orders of the block.
-    u_rows : ndarray, shape (nu, N)
-        Inputs, one row per input.
-    y : ndarray, shape (N,)
-        Output.
-
-    Returns
-    -------
-    e : ndarray, shape (N,)
-        One-step prediction errors; zero for ``t < n0`` (not part of the loss).
-    w : list of ndarray
-        ``w_j = B_j / F_j q^-nk_j u_j``.
-    v : ndarray
-        ``A y - sum_j w_j``.
-    """
-    ws = [simulate_input(p.B[j], p.F[j], orders.nk[j], u_rows[j]) for j in range(orders.n_inputs)]
-    v = lfilter(p.A, [1.0], y) if orders.na else y.copy()
-    for w in ws:
-        v -= w
-    g = lfilter(p.D, [1.0], v) if orders.nd else v.copy()
-    g[: orders.n_start] = 0.0
-    e = lfilter([1.0], p.C, g) if orders.nc else g
-    return e, ws, v
+    return PolyBlock(p.A, p.B, c, d, fs, p.nk), ch_c or ch_d or ch_f
 
 
 @dataclass
@@ -280,23 +129,22 @@ def _free_responses(c: np.ndarray, length: int) -> np.ndarray:
     return phi
 
 
-def gradient_signals(
-    p: Polys, orders: Orders, u_rows: np.ndarray, y: np.ndarray, e, ws, v
-) -> JacobianParts:
+def gradient_signals(p: PolyBlock, u_rows: np.ndarray, y: np.ndarray, e, ws, v) -> JacobianParts:
     """The filtered signals whose shifts make the Jacobian, and the start-up correction.
 
     Parameters
     ----------
-    p, orders, u_rows, y
-        As for :func:`errors`.
+    p, u_rows, y
+        As for :func:`~sysdiag.model.predictor.one_step_errors`.
     e, ws, v
-        The outputs of :func:`errors` at ``p``.
+        The outputs of :func:`~sysdiag.model.predictor.one_step_errors` at ``p``.
 
     Returns
     -------
     JacobianParts
         Columns in the parameter order ``a, b_j, c, d, f_j``.
     """
+    orders = p.poly_orders
     noise = orders.has_noise_filter
     n0, nc = orders.n_start, orders.nc
     sigs: list[np.ndarray] = []

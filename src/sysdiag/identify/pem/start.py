@@ -26,7 +26,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
-from sysdiag.identify.pem.predictor import Orders, Polys, simulate_input, stabilize_poly
+from sysdiag.identify.pem.predictor import stabilize_poly
+from sysdiag.model.predictor import simulate_input
+from sysdiag.model.types import PolyBlock, PolyOrders
 
 #: Largest number of Steiglitz-McBride iterations, and their relative stopping tolerance.
 SMB_MAX_ITER = 10
@@ -276,14 +278,14 @@ def _split(th: np.ndarray, sizes) -> list[np.ndarray]:
     return out
 
 
-def transfer_start(records, orders: Orders, instrumental: bool) -> tuple[list, list]:
+def transfer_start(records, orders: PolyOrders, instrumental: bool) -> tuple[list, list]:
     """``B_j, F_j`` of every input by Steiglitz-McBride, back-fitted over several inputs.
 
     Parameters
     ----------
     records : list of (ndarray, ndarray)
         ``(u_rows, y)`` per record.
-    orders : Orders
+    orders : PolyOrders
         ``nb``, ``nf``, ``nk`` are used.
     instrumental : bool
         SRIV instead of plain Steiglitz-McBride.
@@ -310,14 +312,14 @@ def transfer_start(records, orders: Orders, instrumental: bool) -> tuple[list, l
     return bs, fs
 
 
-def hannan_rissanen(records, orders: Orders) -> tuple[np.ndarray, list, np.ndarray]:
+def hannan_rissanen(records, orders: PolyOrders) -> tuple[np.ndarray, list, np.ndarray]:
     """ARMAX start: long ARX innovations ``e_hat``, then least squares of ``A y = B u + C e``.
 
     Parameters
     ----------
     records : list of (ndarray, ndarray)
         ``(u_rows, y)`` per record.
-    orders : Orders
+    orders : PolyOrders
         ``na``, ``nb``, ``nc``, ``nk`` are used.
 
     Returns
@@ -346,14 +348,14 @@ def hannan_rissanen(records, orders: Orders) -> tuple[np.ndarray, list, np.ndarr
     return np.concatenate([[1.0], th[:na]]), bs, c
 
 
-def iv_armax(records, orders: Orders) -> tuple[np.ndarray, list]:
+def iv_armax(records, orders: PolyOrders) -> tuple[np.ndarray, list]:
     """``A, B_j`` by IV with instruments simulated from an ARX fit (``x = B_arx/A_arx u``).
 
     Parameters
     ----------
     records : list of (ndarray, ndarray)
         ``(u_rows, y)`` per record.
-    orders : Orders
+    orders : PolyOrders
         ``na``, ``nb``, ``nk`` are used.
 
     Returns
@@ -424,7 +426,9 @@ def split_common(g_roots, h_roots, na: int) -> tuple[list, list, list]:
     return shared, g, h
 
 
-def poly_start(records, orders: Orders) -> tuple[np.ndarray, list, np.ndarray, np.ndarray, list]:
+def poly_start(
+    records, orders: PolyOrders
+) -> tuple[np.ndarray, list, np.ndarray, np.ndarray, list]:
     """General-model start ``A, B_j, C, D, F_j`` when ``na > 0`` and ``nf`` or ``nd`` > 0.
 
     SRIV estimates each ``B_j / (A F_j)`` (denominator order ``na + nf_j``), a Hannan-Rissanen
@@ -436,7 +440,7 @@ def poly_start(records, orders: Orders) -> tuple[np.ndarray, list, np.ndarray, n
     ----------
     records : list of (ndarray, ndarray)
         ``(u_rows, y)`` per record.
-    orders : Orders
+    orders : PolyOrders
         Orders of the general model.
 
     Returns
@@ -445,7 +449,7 @@ def poly_start(records, orders: Orders) -> tuple[np.ndarray, list, np.ndarray, n
         ``B`` and ``F`` lists over the inputs; ``C``, ``D``, ``F_j`` stabilised.
     """
     na, nu = orders.na, orders.n_inputs
-    joint = Orders(0, orders.nb, 0, 0, tuple(na + n for n in orders.nf), orders.nk)
+    joint = PolyOrders(0, orders.nb, 0, 0, tuple(na + n for n in orders.nf), orders.nk)
     bs, fgs = transfer_start(records, joint, instrumental=True)
     v = _residuals(records, np.ones(1), bs, fgs, orders)
     dh, c = arma(v, na + orders.nd, orders.nc)
@@ -465,7 +469,7 @@ def poly_start(records, orders: Orders) -> tuple[np.ndarray, list, np.ndarray, n
     return a, bs, c, d, fs
 
 
-def _residuals(records, a, bs, fs, orders: Orders) -> list[np.ndarray]:
+def _residuals(records, a, bs, fs, orders: PolyOrders) -> list[np.ndarray]:
     out = []
     for u, y in records:
         v = lfilter(a, [1.0], y)
@@ -475,14 +479,16 @@ def _residuals(records, a, bs, fs, orders: Orders) -> list[np.ndarray]:
     return out
 
 
-def initial_polys(structure: str, orders: Orders, records, method: str) -> tuple[Polys, str]:
+def initial_polys(
+    structure: str, orders: PolyOrders, records, method: str
+) -> tuple[PolyBlock, str]:
     """Starting polynomials for :func:`sysdiag.identify.pem.estimator.fit_pem`.
 
     Parameters
     ----------
     structure : {"armax", "oe", "bj", "poly"}
         Model structure.
-    orders : Orders
+    orders : PolyOrders
         Orders of the block.
     records : list of (ndarray, ndarray)
         ``(u_rows (nu, N), y (N,))`` per record.
@@ -494,7 +500,7 @@ def initial_polys(structure: str, orders: Orders, records, method: str) -> tuple
 
     Returns
     -------
-    Polys
+    PolyBlock
         Start point (``C``, ``D``, ``F`` stabilised; unused polynomials ``[1]``).
     str
         The initialiser actually used: ``"hannan_rissanen"``, ``"smb"``, ``"sriv"``,
@@ -506,16 +512,16 @@ def initial_polys(structure: str, orders: Orders, records, method: str) -> tuple
         n_den = orders.na if orders.na else max(orders.nf, default=0)
         a, bs = arx(records, n_den, orders.nb, orders.nk)
         if orders.na:
-            return Polys(a, bs, c0, d0, unit), "arx"
+            return PolyBlock(a, bs, c0, d0, unit, orders.nk), "arx"
         fs = [stabilize_poly(np.concatenate([[1.0], a[1 : n + 1]]))[0] for n in orders.nf]
-        return Polys(np.ones(1), bs, c0, d0, fs), "arx"
+        return PolyBlock(np.ones(1), bs, c0, d0, fs, orders.nk), "arx"
     if orders.na and (orders.nd or any(orders.nf)):
         a, bs, c, d, fs = poly_start(records, orders)
-        return Polys(a, bs, c, d, fs), "sriv_split"
+        return PolyBlock(a, bs, c, d, fs, orders.nk), "sriv_split"
     if orders.na:
         if method == "auto" or structure == "poly":
             a, bs, c = hannan_rissanen(records, orders)
-            return Polys(a, bs, c, d0, unit), "hannan_rissanen"
+            return PolyBlock(a, bs, c, d0, unit, orders.nk), "hannan_rissanen"
         if method == "iv":
             a, bs = iv_armax(records, orders)
             used = "iv"
@@ -525,7 +531,8 @@ def initial_polys(structure: str, orders: Orders, records, method: str) -> tuple
             )
             used = "sriv"
         v = _residuals(records, a, bs, [np.ones(1)] * nu, orders)
-        return Polys(a, bs, arma(v, 0, orders.nc)[1], d0, unit), used
+        c = arma(v, 0, orders.nc)[1]
+        return PolyBlock(a, bs, c, d0, unit, orders.nk), used
     instrumental = method == "iv" or orders.has_noise_filter
     bs, fs = transfer_start(records, orders, instrumental)
     used = "iv" if method == "iv" else ("sriv" if instrumental else "smb")
@@ -533,4 +540,4 @@ def initial_polys(structure: str, orders: Orders, records, method: str) -> tuple
     if orders.has_noise_filter:
         v = _residuals(records, np.ones(1), bs, fs, orders)
         d, c = arma(v, orders.nd, orders.nc)
-    return Polys(np.ones(1), bs, c, d, fs), used
+    return PolyBlock(np.ones(1), bs, c, d, fs, orders.nk), used

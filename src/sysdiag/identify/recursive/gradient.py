@@ -1,22 +1,21 @@
 """Recursive prediction-error update of the output-error model in its gradient form.
 
-Part of the kernels of :mod:`.recursive_kernels` (same conventions: plain Python, or compiled
-with numba when available, over preallocated arrays updated in place).
+Part of the kernels of :mod:`.kernels` (same conventions: plain Python, or compiled with numba
+when available, over preallocated arrays updated in place; shared steps from :mod:`.steps`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from sysdiag.identify.recursive.kernels import (
-    _S_REJECTED,
-    _S_SIGMA2,
-    _S_WEIGHT,
-    SIGMA2_FLOOR,
-    _axpy,
-    _downdate,
-    _matvec,
-    _store,
+from sysdiag.identify.recursive.steps import (
+    S_REJECTED,
+    axpy,
+    downdate,
+    matvec,
+    noise_variance_step,
+    schur_stable,
+    store_row,
 )
 
 #: Gradient rpem: largest step (relative to the estimate) whose first-order model-state
@@ -46,10 +45,7 @@ def oe_gradient_kernel(
     work,
     t0,
     t1,
-    theta_out,
-    pdiag_out,
-    sigma2_out,
-    eps_out,
+    trajectory,
 ):
     """Recursive prediction-error update of the output-error model, gradient form.
 
@@ -72,8 +68,6 @@ def oe_gradient_kernel(
     inv_lam = 1.0 / lam
     p_psi = np.empty(theta.shape[0])
     g = np.empty(theta.shape[0])
-    a = work[0]
-    b = work[1]
     for t in range(t0, t1):
         p = t + pad
         for j in range(nu):
@@ -88,26 +82,14 @@ def oe_gradient_kernel(
                 phi[foff[j] + k - 1] = -w[p - k, j]
                 psi[foff[j] + k - 1] = -wf[p - k, j]
         eps = y[t] - phi @ theta
-        _matvec(P, psi, p_psi)
+        matvec(P, psi, p_psi)
         den = lam + psi @ p_psi
         theta_new[:] = theta
-        _axpy(eps / den, p_psi, theta_new)
-        # stability projection (Schur-Cohn step-down, as in oe_prefiltered_kernel)
+        axpy(eps / den, p_psi, theta_new)
         stable = True
         for j in range(nu):
-            a[0] = 1.0
-            for i in range(nf[j]):
-                a[i + 1] = theta_new[foff[j] + i]
-            for k in range(nf[j], 0, -1):
-                kk = a[k]
-                if not abs(kk) < 1.0:  # also rejects NaN
-                    stable = False
-                    break
-                scale = 1.0 / (1.0 - kk * kk)
-                for i in range(k):
-                    b[i] = (a[i] - kk * a[k - i]) * scale
-                for i in range(k):
-                    a[i] = b[i]
+            if not schur_stable(theta_new, foff[j], nf[j], work):
+                stable = False
         if stable:
             theta_new -= theta  # the accepted step
             step2 = theta_new @ theta_new
@@ -123,12 +105,9 @@ def oe_gradient_kernel(
                     w[p - k, j] += acc
                     phi[foff[j] + k - 1] = -w[p - k, j]
         else:
-            state[_S_REJECTED] += 1.0
-        weight = lam * state[_S_WEIGHT] + 1.0
-        state[_S_SIGMA2] += (lam * eps * eps / den - state[_S_SIGMA2]) / weight
-        state[_S_WEIGHT] = weight
-        sigma2 = max(state[_S_SIGMA2], SIGMA2_FLOOR)
-        _downdate(P, p_psi, 1.0 / np.sqrt(den), inv_lam, g)
+            state[S_REJECTED] += 1.0
+        sigma2 = noise_variance_step(state, lam, eps, den)
+        downdate(P, p_psi, 1.0 / np.sqrt(den), inv_lam, g)
         for j in range(nu):
             acc = 0.0
             for i in range(nb[j]):
@@ -139,6 +118,4 @@ def oe_gradient_kernel(
             for k in range(1, nf[j] + 1):
                 acc -= theta[foff[j] + k - 1] * wf[p - k, j]
             wf[p, j] = acc
-        _store(theta_out, pdiag_out, t, theta, P)
-        sigma2_out[t] = sigma2
-        eps_out[t] = eps
+        store_row(trajectory, t, theta, P, sigma2, eps)

@@ -1,22 +1,16 @@
-"""Sample-by-sample update loops of the recursive estimators (see :mod:`.recursive`).
+"""Sample-by-sample update loops of the recursive estimators (see :mod:`.estimators`).
 
 Each kernel is one tight function over preallocated numpy arrays, updated in place, that
 processes the samples ``t0 <= t < t1`` of a record; the caller runs it chunk by chunk (for
 progress reports) with the state carried in the arrays. Kernels: :func:`arx_kernel` (rls and
-kalman), :func:`oe_prefiltered_kernel` and, in :mod:`.recursive_gradient`,
-``oe_gradient_kernel`` (the two rpem forms).
+kalman), :func:`oe_prefiltered_kernel` and, in :mod:`.gradient`, ``oe_gradient_kernel`` (the
+two rpem forms).
 
 The same kernel source runs as plain Python or, when ``numba`` is importable, compiled with
-``numba.njit(cache=True)`` (:func:`kernels`). Its O(d^2) linear-algebra steps (``_matvec``,
-``_axpy``, ``_downdate``, ``_store``) are numpy calls in plain Python and allocation-free loops
-(their ``_loop`` twins) in the compiled kernels; everything else uses the numpy subset numba
-supports. The two differ only by rounding (summation order of ``P phi``).
-
-All kernels use the symmetric covariance update ``P <- (P - g g^T) / lambda + Q / sigma^2``
-with ``g = P phi / sqrt(lambda + phi^T P phi)``, which keeps ``P`` exactly symmetric in floating
-point, and estimate the noise variance from the normalised innovations
-``lambda eps^2 / (lambda + phi^T P phi)`` (an unbiased estimate of the innovation variance for
-the Kalman-filter reading of the recursion), averaged with the same forgetting ``lambda``.
+``numba.njit(cache=True)`` (:func:`kernels`). The steps the kernels share (covariance
+downdate, noise-variance estimate, stability test, trajectory rows) are in :mod:`.steps`;
+everything else uses the numpy subset numba supports. All kernels add the random-walk term
+``Q / sigma^2`` (when any) after the symmetric downdate ``P <- (P - g g^T) / lambda``.
 """
 
 from __future__ import annotations
@@ -25,17 +19,22 @@ import types
 
 import numpy as np
 
+from sysdiag.identify.recursive import steps
+from sysdiag.identify.recursive.gradient import oe_gradient_kernel
+from sysdiag.identify.recursive.steps import (
+    S_REJECTED,
+    axpy,
+    downdate,
+    matvec,
+    noise_variance_step,
+    schur_stable,
+    store_row,
+)
+
 try:  # optional accelerator; everything runs without it
     import numba
 except ImportError:  # pragma: no cover - depends on the environment
     numba = None
-
-#: Smallest noise variance (normalised data) used to scale the random-walk drift.
-SIGMA2_FLOOR = 1e-12
-
-# indices into the small float state vector shared by the kernels
-_S_SIGMA2, _S_WEIGHT, _S_REJECTED = 0, 1, 2
-STATE_SIZE = 3
 
 
 def arx_kernel(
@@ -55,10 +54,7 @@ def arx_kernel(
     phi,
     t0,
     t1,
-    theta_out,
-    pdiag_out,
-    sigma2_out,
-    eps_out,
+    trajectory,
 ):
     """RLS / Kalman-filter update on the ARX regressor over the samples ``t0:t1``.
 
@@ -90,10 +86,9 @@ def arx_kernel(
         Scratch: the regressor ``[-y(t-1) .. -y(t-na), u_j(t-nk_j) .. u_j(t-nk_j-nb_j+1)]``.
     t0, t1 : int
         Sample range to process.
-    theta_out, pdiag_out : ndarray, shape (N, d)
-        Estimate and ``diag(P)`` after each sample.
-    sigma2_out, eps_out : ndarray, shape (N,)
-        Noise variance in use and a priori prediction error at each sample.
+    trajectory : tuple of ndarray
+        Written at each sample: the estimate and ``diag(P)`` (shape (N, d) each), the noise
+        variance in use and the a priori prediction error (shape (N,) each).
     """
     d = theta.shape[0]
     nu = nb.shape[0]
@@ -111,24 +106,18 @@ def arx_kernel(
         for j in range(nu):
             for i in range(nb[j]):
                 phi[na + boff[j] + i] = u[p - nk[j] - i, j]
-        _matvec(P, phi, p_phi)
+        matvec(P, phi, p_phi)
         den = lam + phi @ p_phi
         eps = y[p] - phi @ theta
-        _axpy(eps / den, p_phi, theta)
-        # noise variance: weighted mean of the normalised squared innovations
-        weight = lam * state[_S_WEIGHT] + 1.0
-        state[_S_SIGMA2] += (lam * eps * eps / den - state[_S_SIGMA2]) / weight
-        state[_S_WEIGHT] = weight
-        sigma2 = max(state[_S_SIGMA2], SIGMA2_FLOOR)
+        axpy(eps / den, p_phi, theta)
+        sigma2 = noise_variance_step(state, lam, eps, den)
         if r_fixed > 0.0:
             sigma2 = r_fixed
-        _downdate(P, p_phi, 1.0 / np.sqrt(den), inv_lam, g)
+        downdate(P, p_phi, 1.0 / np.sqrt(den), inv_lam, g)
         if has_q:
             for i in range(d):
                 P[i, i] += q[i] / sigma2
-        _store(theta_out, pdiag_out, t, theta, P)
-        sigma2_out[t] = sigma2
-        eps_out[t] = eps
+        store_row(trajectory, t, theta, P, sigma2, eps)
 
 
 def oe_prefiltered_kernel(
@@ -151,10 +140,7 @@ def oe_prefiltered_kernel(
     work,
     t0,
     t1,
-    theta_out,
-    pdiag_out,
-    sigma2_out,
-    eps_out,
+    trajectory,
 ):
     """Recursive output-error update, prefiltered (Steiglitz-McBride) form, one input.
 
@@ -169,8 +155,8 @@ def oe_prefiltered_kernel(
     ``C`` following the estimate. ``rho < 1`` lets the prefilter forget its past within a few
     dozen samples, so that a change of ``F`` does not leave a long transient in ``uc``, ``yc``.
     Stability projection: an update that would put a root of ``F`` on or outside the unit
-    circle (Schur-Cohn step-down: every reflection coefficient strictly inside ``(-1, 1)``) is
-    skipped and counted in ``state[2]``; ``P`` is updated in any case. ``u``, ``y``, ``uc``,
+    circle (:func:`~sysdiag.identify.recursive.steps.schur_stable`) is skipped and counted in
+    ``state[2]``; ``P`` is updated in any case. ``u``, ``y``, ``uc``,
     ``yc`` have shape ``(N + pad,)`` with ``pad`` leading zeros; ``c`` (``(nf,)``) is the
     prefilter, ``phi``, ``theta_new`` (``(d,)``) and ``work`` (``(2, nf + 1)``) are scratch.
     The other arguments are as in :func:`arx_kernel`.
@@ -178,8 +164,6 @@ def oe_prefiltered_kernel(
     inv_lam = 1.0 / lam
     p_phi = np.empty(theta.shape[0])
     g = np.empty(theta.shape[0])
-    a = work[0]
-    b = work[1]
     for t in range(t0, t1):
         p = t + pad
         acc_u = u[p]
@@ -194,97 +178,21 @@ def oe_prefiltered_kernel(
         for k in range(1, nf + 1):
             phi[nb + k - 1] = -yc[p - k]
         eps = yc[p] - phi @ theta
-        _matvec(P, phi, p_phi)
+        matvec(P, phi, p_phi)
         den = lam + phi @ p_phi
         theta_new[:] = theta
-        _axpy(eps / den, p_phi, theta_new)
-        stable = True
-        a[0] = 1.0
-        for i in range(nf):
-            a[i + 1] = theta_new[nb + i]
-        for k in range(nf, 0, -1):
-            kk = a[k]
-            if not abs(kk) < 1.0:  # also rejects NaN
-                stable = False
-                break
-            scale = 1.0 / (1.0 - kk * kk)
-            for i in range(k):
-                b[i] = (a[i] - kk * a[k - i]) * scale
-            for i in range(k):
-                a[i] = b[i]
-        if stable:
+        axpy(eps / den, p_phi, theta_new)
+        if schur_stable(theta_new, nb, nf, work):
             theta[:] = theta_new
             r = rho
             for k in range(nf):
                 c[k] = theta[nb + k] * r
                 r *= rho
         else:
-            state[_S_REJECTED] += 1.0
-        weight = lam * state[_S_WEIGHT] + 1.0
-        state[_S_SIGMA2] += (lam * eps * eps / den - state[_S_SIGMA2]) / weight
-        state[_S_WEIGHT] = weight
-        sigma2 = max(state[_S_SIGMA2], SIGMA2_FLOOR)
-        _downdate(P, p_phi, 1.0 / np.sqrt(den), inv_lam, g)
-        _store(theta_out, pdiag_out, t, theta, P)
-        sigma2_out[t] = sigma2
-        eps_out[t] = eps
-
-
-# --- linear-algebra steps: numpy here, plain loops (``_loop`` twins) in the compiled kernels
-def _matvec(P, x, out):
-    """``out = P x``."""
-    np.dot(P, x, out)
-
-
-def _axpy(a, x, y):
-    """``y += a x``."""
-    y += a * x
-
-
-def _downdate(P, v, s, inv_lam, g):
-    """``P = (P - g g^T) / lambda`` with ``g = s v`` (``g`` is written): exactly symmetric."""
-    np.multiply(v, s, g)
-    P -= np.outer(g, g)
-    P *= inv_lam
-
-
-def _store(theta_out, pdiag_out, t, theta, P):
-    """Row ``t`` of the trajectory: the estimate and ``diag(P)``."""
-    theta_out[t] = theta
-    pdiag_out[t] = np.diag(P)
-
-
-_STEPS = ("_matvec", "_axpy", "_downdate", "_store")
-
-
-def _matvec_loop(P, x, out):
-    n = x.shape[0]
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += P[i, j] * x[j]
-        out[i] = acc
-
-
-def _axpy_loop(a, x, y):
-    for i in range(x.shape[0]):
-        y[i] += a * x[i]
-
-
-def _downdate_loop(P, v, s, inv_lam, g):
-    n = v.shape[0]
-    for i in range(n):
-        g[i] = v[i] * s
-    for i in range(n):
-        gi = g[i]
-        for j in range(n):
-            P[i, j] = (P[i, j] - gi * g[j]) * inv_lam
-
-
-def _store_loop(theta_out, pdiag_out, t, theta, P):
-    for i in range(theta.shape[0]):
-        theta_out[t, i] = theta[i]
-        pdiag_out[t, i] = P[i, i]
+            state[S_REJECTED] += 1.0
+        sigma2 = noise_variance_step(state, lam, eps, den)
+        downdate(P, p_phi, 1.0 / np.sqrt(den), inv_lam, g)
+        store_row(trajectory, t, theta, P, sigma2, eps)
 
 
 _JIT_KERNELS: dict = {}
@@ -304,8 +212,6 @@ def kernels(jit: bool) -> dict:
     RuntimeError
         ``jit=True`` without numba installed.
     """
-    from sysdiag.identify.recursive.gradient import oe_gradient_kernel
-
     py_kernels = {
         "arx": arx_kernel,
         "oe_gradient": oe_gradient_kernel,
@@ -317,12 +223,16 @@ def kernels(jit: bool) -> dict:
         raise RuntimeError("numba is not installed")
     if not _JIT_KERNELS:
         njit = numba.njit(cache=True)
-        # the same kernel code, its linear-algebra steps bound to compiled loops: numba
-        # resolves globals at compile time, so each kernel is rebuilt over a namespace where
-        # the step names point at the ``_loop`` twins (allocation-free, unlike the numpy ones)
-        loops = {name: njit(globals()[name + "_loop"]) for name in _STEPS}
+        # the same kernel code, its shared steps compiled: numba resolves globals at compile
+        # time, so each kernel is rebuilt over a namespace where the linear-algebra step names
+        # point at their ``_loop`` twins (allocation-free, unlike the numpy ones) and the
+        # scalar steps at versions inlined into the kernel (as a call they cost the gradient
+        # kernel a fifth of its speed)
+        compiled = {name: njit(getattr(steps, name + "_loop")) for name in steps.LINALG_STEPS}
+        inline = numba.njit(inline="always")
+        compiled.update({name: inline(getattr(steps, name)) for name in steps.SCALAR_STEPS})
         for name, fn in py_kernels.items():
-            namespace = {**fn.__globals__, **loops}
+            namespace = {**fn.__globals__, **compiled}
             clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
             clone.__qualname__ = fn.__qualname__
             _JIT_KERNELS[name] = njit(clone)

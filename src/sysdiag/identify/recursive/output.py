@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from sysdiag.errors import EstimationError
-from sysdiag.identify.recursive.kernels import STATE_SIZE
-from sysdiag.model.types import PolyBlock
+from sysdiag.identify.recursive.steps import S_REJECTED, STATE_SIZE
+from sysdiag.model.types import PolyBlock, PolyOrders
 
 
 def _rms(x: np.ndarray) -> np.ndarray:
@@ -43,7 +43,7 @@ def run_output(
     y : ndarray, shape (N,)
         The output.
     orders : dict
-        ``na``, ``nb``, ``nf``, ``nk`` (see ``recursive._orders``).
+        ``na``, ``nb``, ``nf``, ``nk`` (see ``estimators._orders``).
     method : {"rls", "kalman", "rpem"}
         Recursion.
     lam, drift : float
@@ -57,7 +57,7 @@ def run_output(
     normalize : bool
         Divide signals by their RMS.
     kern : dict
-        Kernels (plain or compiled), see :func:`recursive_kernels.kernels`.
+        Kernels (plain or compiled), see :func:`~sysdiag.identify.recursive.kernels.kernels`.
     chunk : int
         Samples per kernel call.
     report : callable or None
@@ -96,19 +96,21 @@ def run_output(
     theta = np.ascontiguousarray(theta0 / scale)
     P = p0 * np.eye(d)
     state = np.zeros(STATE_SIZE)
-    outs = (np.empty((n, d)), np.empty((n, d)), np.empty(n), np.empty(n))
+    # (theta, diag(P), sigma2, eps) after every sample, filled by the kernel
+    trajectory = (np.empty((n, d)), np.empty((n, d)), np.empty(n), np.empty(n))
+    estimate = (theta, P, float(lam), state)
     if method == "rpem" and oe_form == "gradient":
-        call = _oe_gradient_call(us, ys, orders, theta, P, lam, state, kern, outs)
+        kernel, args = _oe_gradient_args(us, ys, orders, estimate, kern)
     elif method == "rpem":
-        call = _oe_prefiltered_call(us, ys, orders, theta, P, lam, contraction, state, kern, outs)
+        kernel, args = _oe_prefiltered_args(us, ys, orders, estimate, contraction, kern)
     else:
         q = (drift / scale**2) if method == "kalman" else np.zeros(d)
         r_fixed = -1.0 if r_given is None else r_given / sy**2
-        call = _arx_call(us, ys, orders, theta, P, lam, q, r_fixed, state, kern, outs)
+        kernel, args = _arx_args(us, ys, orders, estimate, q, r_fixed, kern)
 
     for t0 in range(0, n, chunk):
         t1 = min(t0 + chunk, n)
-        call(t0, t1)
+        kernel(*args, t0, t1, trajectory)
         if report is not None:
             report(done0 + t1)
     if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(P))):
@@ -116,7 +118,7 @@ def run_output(
             f"recursive estimation ({method}) diverged: non-finite estimate",
             hint="lower p0, raise the forgetting factor, or check the excitation",
         )
-    theta_out, std_out, sigma2_out, eps_out = outs
+    theta_out, std_out, sigma2_out, eps_out = trajectory
     sigma2 = sigma2_out[-1]
     # to physical units in place: the trajectory arrays are the big ones
     theta_out *= scale
@@ -132,53 +134,32 @@ def run_output(
         "sigma2": sigma2_out,
         "eps": eps_out,
         "cov": (P * sigma2) * np.outer(scale, scale),
-        "block": _block(theta * scale, orders, nu),
+        "block": PolyBlock.from_parameters(theta * scale, _poly_orders(orders)),
         "scales": {"u": su.tolist(), "y": sy},
-        "rejected": int(state[2]),
+        "rejected": int(state[S_REJECTED]),
     }
 
 
-def _arx_call(us, ys, orders, theta, P, lam, q, r_fixed, state, kern, outs):
-    """Buffers of the ARX (rls / kalman) kernel and a ``call(t0, t1)`` running it."""
-    n, nu = us.shape
+def _arx_args(us, ys, orders, estimate, q, r_fixed, kern):
+    """The ARX (rls / kalman) kernel and its arguments before ``t0, t1, trajectory``."""
+    nu = us.shape[1]
     na, nb, nk = orders["na"], orders["nb"], orders["nk"]
     pad = max(1, na, *(k + b - 1 for k, b in zip(nk, nb, strict=True)))
     upad = np.concatenate([np.zeros((pad, nu)), us])
     ypad = np.concatenate([np.zeros(pad), ys])
     nb_a, nk_a = np.asarray(nb, dtype=np.int64), np.asarray(nk, dtype=np.int64)
     boff = np.concatenate([[0], np.cumsum(nb_a)[:-1]]).astype(np.int64)
+    theta, P, lam, state = estimate
     phi = np.zeros(theta.shape[0])
-    arx = kern["arx"]
-
-    def call(t0: int, t1: int) -> None:
-        arx(
-            upad,
-            ypad,
-            na,
-            nb_a,
-            nk_a,
-            boff,
-            pad,
-            theta,
-            P,
-            float(lam),
-            q,
-            float(r_fixed),
-            state,
-            phi,
-            t0,
-            t1,
-            *outs,
-        )
-
-    return call
+    layout = (upad, ypad, na, nb_a, nk_a, boff, pad)
+    return kern["arx"], (*layout, theta, P, lam, q, float(r_fixed), state, phi)
 
 
-def _oe_gradient_call(us, ys, orders, theta, P, lam, state, kern, outs):
-    """Buffers of the gradient-form output-error kernel and a ``call(t0, t1)`` running it."""
+def _oe_gradient_args(us, ys, orders, estimate, kern):
+    """The gradient-form output-error kernel and its arguments before ``t0, t1, trajectory``."""
     n, nu = us.shape
     nb, nk, nf = orders["nb"], orders["nk"], orders["nf"]
-    d = theta.shape[0]
+    d = estimate[0].shape[0]
     # deepest look-back: the gradient at t - nf of the state correction
     pad = max(1, *(k + b - 1 for k, b in zip(nk, nb, strict=True)), *nf) + max(nf)
     upad = np.ascontiguousarray(np.vstack([np.zeros((pad, nu)), us]))
@@ -186,148 +167,27 @@ def _oe_gradient_call(us, ys, orders, theta, P, lam, state, kern, outs):
     nb_a, nk_a, nf_a = (np.asarray(v, dtype=np.int64) for v in (nb, nk, nf))
     boff = np.concatenate([[0], np.cumsum(nb_a)[:-1]]).astype(np.int64)
     foff = (sum(nb) + np.concatenate([[0], np.cumsum(nf_a)[:-1]])).astype(np.int64)
-    phi, psi, theta_new = np.zeros(d), np.zeros(d), np.zeros(d)
-    work = np.zeros((2, max(nf) + 1))
-    oe = kern["oe_gradient"]
-
-    def call(t0: int, t1: int) -> None:
-        oe(
-            upad,
-            ys,
-            nb_a,
-            nk_a,
-            nf_a,
-            boff,
-            foff,
-            pad,
-            theta,
-            P,
-            float(lam),
-            state,
-            w,
-            uf,
-            wf,
-            phi,
-            psi,
-            theta_new,
-            work,
-            t0,
-            t1,
-            *outs,
-        )
-
-    return call
+    phi, psi, theta_new, work = np.zeros(d), np.zeros(d), np.zeros(d), np.zeros((2, max(nf) + 1))
+    layout = (upad, ys, nb_a, nk_a, nf_a, boff, foff, pad)
+    return kern["oe_gradient"], (*layout, *estimate, w, uf, wf, phi, psi, theta_new, work)
 
 
-def _oe_prefiltered_call(us, ys, orders, theta, P, lam, rho, state, kern, outs):
-    """Buffers of the prefiltered output-error kernel and a ``call(t0, t1)`` running it."""
+def _oe_prefiltered_args(us, ys, orders, estimate, rho, kern):
+    """The prefiltered output-error kernel and its arguments before ``t0, t1, trajectory``."""
     n = us.shape[0]
     nb, nk, nf = orders["nb"][0], orders["nk"][0], orders["nf"][0]
     pad = max(1, nk + nb - 1, nf)
     upad = np.concatenate([np.zeros(pad), us[:, 0]])
     ypad = np.concatenate([np.zeros(pad), ys])
     uc, yc = np.zeros(n + pad), np.zeros(n + pad)
-    c = theta[nb:] * float(rho) ** np.arange(1, nf + 1)
-    phi, theta_new = np.zeros(theta.shape[0]), np.zeros(theta.shape[0])
-    work = np.zeros((2, nf + 1))
-    oe = kern["oe_prefiltered"]
-
-    def call(t0: int, t1: int) -> None:
-        oe(
-            upad,
-            ypad,
-            nb,
-            nk,
-            nf,
-            pad,
-            float(rho),
-            theta,
-            P,
-            float(lam),
-            state,
-            uc,
-            yc,
-            c,
-            phi,
-            theta_new,
-            work,
-            t0,
-            t1,
-            *outs,
-        )
-
-    return call
+    d = estimate[0].shape[0]
+    c = estimate[0][nb:] * float(rho) ** np.arange(1, nf + 1)
+    phi, theta_new, work = np.zeros(d), np.zeros(d), np.zeros((2, nf + 1))
+    layout = (upad, ypad, nb, nk, nf, pad, float(rho))
+    return kern["oe_prefiltered"], (*layout, *estimate, uc, yc, c, phi, theta_new, work)
 
 
-def _block(theta: np.ndarray, orders: dict, nu: int) -> PolyBlock:
-    """The PolyBlock of a parameter vector laid out as ``a, b_j.., f_j..``."""
-    na, nb, nf = orders["na"], orders["nb"], orders["nf"]
-    a = np.concatenate([[1.0], theta[:na]])
-    off = na
-    bs = []
-    for j in range(nu):
-        bs.append(theta[off : off + nb[j]].copy())
-        off += nb[j]
-    fs = []
-    for j in range(nu):
-        fs.append(np.concatenate([[1.0], theta[off : off + nf[j]]]))
-        off += nf[j]
-    return PolyBlock(a, bs, [1.0], [1.0], fs, orders["nk"])
-
-
-def throughput(
-    method: str = "rls",
-    n_samples: int = 1_000_000,
-    n_params: int = 8,
-    jit: bool | None = None,
-    seed: int = 0,
-) -> float:
-    """Benchmark: samples per second of :func:`fit_recursive` on a synthetic record.
-
-    Parameters
-    ----------
-    method : {"rls", "kalman", "prefiltered", "gradient"}
-        The recursion (the last two are the rpem forms).
-    n_samples : int, optional
-        Record length.
-    n_params : int, optional
-        Even number of parameters: ``na = nb = n_params / 2`` (ARX) or ``nb = nf = n_params /
-        2`` (OE), one input and one output.
-    jit : bool, optional
-        As in :func:`fit_recursive`; compilation happens on a short warm-up run, not timed.
-    seed : int, optional
-        Seed of the white input and noise.
-
-    Returns
-    -------
-    float
-        ``n_samples`` divided by the wall-clock time of one estimation.
-    """
-    import time
-
-    from scipy import signal
-
-    from sysdiag.data import IOData
-    from sysdiag.identify.config import IdentifyConfig
-    from sysdiag.identify.recursive.estimators import fit_recursive
-
-    half = n_params // 2
-    rng = np.random.default_rng(seed)
-    u = rng.standard_normal(n_samples)
-    radii = np.linspace(0.9, 0.5, half)
-    poles = radii * np.exp(1j * np.linspace(0.3, 2.5, half))
-    den = np.real(np.poly(np.concatenate([poles[: (half + 1) // 2], poles[: half // 2].conj()])))
-    y = signal.lfilter(np.r_[0.0, np.ones(half)], den, u) + 0.1 * rng.standard_normal(n_samples)
-    data = IOData(u, y, 1.0)
-    if method in ("rls", "kalman"):
-        cfg = IdentifyConfig(structure="rls", rls_method=method, na=half, nb=half, nk=1,
-                             forgetting=0.999, drift=1e-8)  # fmt: skip
-        kw = {}
-    else:
-        cfg = IdentifyConfig(structure="rls", rls_method="rpem", nb=half, nf=half, nk=1,
-                             forgetting=0.999)  # fmt: skip
-        kw = {"oe_form": method}
-    fit_recursive(data.select(0, 100), cfg, jit=jit, **kw)
-    start = time.perf_counter()
-    fit_recursive(data, cfg, jit=jit, **kw)
-    return n_samples / (time.perf_counter() - start)
+def _poly_orders(orders: dict) -> PolyOrders:
+    """The block orders of a recursive estimate (no ``C``, ``D``)."""
+    nb, nf, nk = (tuple(orders[k]) for k in ("nb", "nf", "nk"))
+    return PolyOrders(orders["na"], nb, 0, 0, nf, nk)

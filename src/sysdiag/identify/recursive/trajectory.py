@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sysdiag.model.poles import continuous_poles, pole_modes
+
 
 @dataclass
 class RecursiveTrajectory:
@@ -117,11 +119,11 @@ def modal_trajectory(traj, ts: float | None = None, output: int = 0, input: int 
     """Natural frequency and damping ratio of the current model at every sample.
 
     The discrete poles ``z`` of the denominator (``A``, or ``F_input`` for rpem) at each sample
-    map to continuous poles ``s = log(z) / ts``. For a second-order denominator the mode is
-    described by ``wn^2 = |s_1 s_2|`` and ``2 zeta wn = -Re(s_1 + s_2)``, which is the usual
-    ``wn = |s|``, ``zeta = -Re(s)/|s|`` for a complex pair and stays continuous when the pair
-    turns into two real poles. Poles at ``z = 0`` (e.g. the zero initial estimate) give
-    ``inf``/``nan``.
+    map to continuous poles ``s = log(z) / ts`` (:mod:`sysdiag.model.poles`). For a
+    second-order denominator the mode is described by ``wn^2 = |s_1 s_2|`` and
+    ``2 zeta wn = -Re(s_1 + s_2)``, which is the usual ``wn = |s|``, ``zeta = -Re(s)/|s|`` for
+    a complex pair and stays continuous when the pair turns into two real poles. Poles at
+    ``z = 0`` (e.g. the zero initial estimate) give ``inf``/``nan``.
 
     Parameters
     ----------
@@ -146,8 +148,8 @@ def modal_trajectory(traj, ts: float | None = None, output: int = 0, input: int 
         if n == 2:
             c1, c2 = coef[:, 0], coef[:, 1]
             root = np.sqrt((c1 * c1 - 4.0 * c2).astype(complex))
-            s1 = np.log((-c1 + root) / 2.0) / ts
-            s2 = np.log((-c1 - root) / 2.0) / ts
+            s1 = continuous_poles((-c1 + root) / 2.0, ts)
+            s2 = continuous_poles((-c1 - root) / 2.0, ts)
             wn = np.sqrt(np.abs(s1 * s2))
             zeta = -np.real(s1 + s2) / (2.0 * wn)
             return {"wn_hz": wn / (2.0 * np.pi), "zeta": zeta}
@@ -161,10 +163,9 @@ def modal_trajectory(traj, ts: float | None = None, output: int = 0, input: int 
         comp[~finite] = 0.0
         z = np.linalg.eigvals(comp).astype(complex)
         z[~finite] = np.nan
-        s = np.log(z) / ts
-        wn = np.abs(s)
-        zeta = -np.real(s) / wn
-        order = np.argsort(wn, axis=1)
-        wn = np.take_along_axis(wn, order, axis=1)
-        zeta = np.take_along_axis(zeta, order, axis=1)
-    return {"wn_hz": wn / (2.0 * np.pi), "zeta": zeta}
+        modes = pole_modes(z, ts)
+    order = np.argsort(modes.wn_rad_s, axis=1)
+    return {
+        "wn_hz": np.take_along_axis(modes.fn_hz, order, axis=1),
+        "zeta": np.take_along_axis(modes.zeta, order, axis=1),
+    }

@@ -10,12 +10,11 @@ obtained by least squares (:mod:`sysdiag.identify.subspace.realize`). The model 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
 
-from sysdiag.data import IOData
+from sysdiag.data import IOData, check_records
 from sysdiag.errors import ConfigError, EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.criteria import information_criteria
@@ -32,8 +31,8 @@ from sysdiag.identify.subspace.realize import (
     residual_covariances,
     state_sequences,
 )
+from sysdiag.model.statespace import fit_initial_state, simulate_discrete_ss
 from sysdiag.model.types import Model, StateSpaceBlock
-from sysdiag.plants.noise import simulate_discrete_ss
 
 METHODS = ("n4sid", "moesp")
 #: Block rows when ``block_rows`` is None (raised to ``ceil(order / ny) + 1`` for a given order,
@@ -43,10 +42,6 @@ DEFAULT_BLOCK_ROWS = 10
 MIN_BLOCK_ROWS = 2
 #: ``U_f`` counts as rank deficient below this ratio of extreme diagonal entries of its factor.
 EXCITATION_RTOL = 1e-8
-#: Initial states for the reported fits are fitted on at most this many first samples ...
-X0_WINDOW_MAX = 10_000
-#: ... or until the free response has decayed by this factor.
-X0_DECAY = 1e-8
 #: Samples simulated at a time when evaluating the fit.
 SEGMENT_SAMPLES = 65_536
 
@@ -308,12 +303,9 @@ def prediction_errors(ss: StateSpaceBlock, u: np.ndarray, y: np.ndarray) -> np.n
     -------
     ndarray, shape (N, ny)
     """
-    k = np.zeros((ss.A.shape[0], ss.C.shape[0])) if ss.K is None else ss.K
-    a = ss.A - k @ ss.C
-    b = np.hstack([ss.B - k @ ss.D, k])
-    d = np.hstack([ss.D, np.zeros((ss.C.shape[0], ss.C.shape[0]))])
-    err = _errors_by_segment(a, b, ss.C, d, u, y, with_output=True)
-    return _remove_initial_response(a, ss.C, err)
+    a, b, c, d = ss.predictor()
+    err = _errors_by_segment(a, b, c, d, u, y, with_output=True)
+    return _remove_initial_response(a, c, err)
 
 
 def simulation_errors(ss: StateSpaceBlock, u: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -349,22 +341,16 @@ def _errors_by_segment(a, b, c, d, u, y, with_output: bool) -> np.ndarray:
 
 
 def _remove_initial_response(a: np.ndarray, c: np.ndarray, err: np.ndarray) -> np.ndarray:
-    """``err - C a^t x0`` (in place) with ``x0`` fitted by least squares on the first samples."""
-    n, l = a.shape[0], c.shape[0]  # noqa: E741
-    rho = float(np.max(np.abs(np.linalg.eigvals(a)))) if n else 0.0
-    nw = min(len(err), X0_WINDOW_MAX)
-    if 0 < rho < 1:
-        nw = min(nw, max(10 * n, math.ceil(math.log(X0_DECAY) / math.log(rho))))
-    if n == 0 or nw == 0 or not np.all(np.isfinite(err[:nw])):
-        return err
-    phi = np.empty((nw, l, n))
-    ca = c.copy()
-    for t in range(nw):
-        phi[t] = ca
-        ca = ca @ a
-    phi = phi.reshape(nw * l, n)
-    x0 = np.linalg.lstsq(phi, err[:nw].ravel(), rcond=None)[0]
-    err[:nw] -= (phi @ x0).reshape(nw, l)
+    """``err - C a^t x0`` (in place) on the initial-state window, ``x0`` fitted there.
+
+    Past the window the free response has decayed (see
+    :func:`~sysdiag.model.statespace.fit_initial_state`) and is left in.
+    """
+    fitted = fit_initial_state(a, c, err)
+    if fitted is not None:
+        x0, basis = fitted
+        nw = basis.shape[0] // c.shape[0]
+        err[:nw] -= (basis @ x0).reshape(nw, c.shape[0])
     return err
 
 
@@ -389,11 +375,10 @@ def _excitation_warnings(blocks: Blocks) -> list[str]:
 def _check_records(records: list[IOData]) -> None:
     if not records:
         raise InputDataError("no dataset given")
-    m, l = records[0].u.shape[1], records[0].y.shape[1]  # noqa: E741
-    for k, rec in enumerate(records):
+    labels = [f"dataset {k + 1}" for k in range(len(records))]
+    check_records(records, labels)
+    for label, rec in zip(labels, records, strict=True):
         if rec.u.shape[1] == 0:
-            raise InputDataError(f"dataset {k + 1}: subspace identification needs an input")
-        if rec.u.shape[1] != m or rec.y.shape[1] != l:
-            raise InputDataError(f"dataset {k + 1}: channels differ from dataset 1's")
+            raise InputDataError(f"{label}: subspace identification needs an input")
         if not (np.all(np.isfinite(rec.u)) and np.all(np.isfinite(rec.y))):
-            raise InputDataError(f"dataset {k + 1}: contains NaN or infinite samples")
+            raise InputDataError(f"{label}: contains NaN or infinite samples")

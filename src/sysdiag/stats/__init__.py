@@ -1,0 +1,1 @@
+"""Statistical tests shared by validation and diagnosis: residual whiteness, multiple testing."""
