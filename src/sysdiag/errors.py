@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+#: The exit codes of the command line, one table (README "Exit codes").
+EXIT_OK = 0
+EXIT_VERDICT = 1
+EXIT_USAGE = 2
+EXIT_ESTIMATION = 3
+EXIT_INTERNAL = 4
+
 
 class SysdiagError(Exception):
     """Base of all deliberate sysdiag errors.
@@ -14,7 +21,7 @@ class SysdiagError(Exception):
         What the user can do about it.
     """
 
-    exit_code = 4
+    exit_code = EXIT_INTERNAL
 
     def __init__(self, message: str, hint: str | None = None):
         super().__init__(message)
@@ -32,13 +39,13 @@ class SysdiagError(Exception):
 class VerdictFailure(SysdiagError):
     """A validation failed its thresholds or a fault was detected (exit 1)."""
 
-    exit_code = 1
+    exit_code = EXIT_VERDICT
 
 
 class UsageError(SysdiagError):
     """Bad command-line usage (exit 2)."""
 
-    exit_code = 2
+    exit_code = EXIT_USAGE
 
 
 class ConfigError(UsageError):
@@ -56,4 +63,4 @@ class OutputPathError(UsageError):
 class EstimationError(SysdiagError):
     """Estimation failed: poor excitation, no convergence, singular problem (exit 3)."""
 
-    exit_code = 3
+    exit_code = EXIT_ESTIMATION

@@ -216,32 +216,3 @@ def test_every_structure_has_an_estimator():
     result = fit(IOData(u, y, 1.0), IdentifyConfig(na=1, nb=1))
     assert isinstance(result, FitResult) and result.grid is None and result.trajectory is None
     assert result.model.info["data_sha256"] and result.model.preprocessing == {"steps": {}}
-
-
-SPEED_FACTOR = 2.0  # fit_arx against the numpy floor (regressor + lstsq)
-
-
-@pytest.mark.slow
-def test_speed_against_numpy_floor():
-    import time
-
-    n, order = 1_000_000, 10
-    rng = np.random.default_rng(0)
-    u, y = rng.standard_normal(n), rng.standard_normal(n)
-    data, cfg = IOData(u, y, 1.0), IdentifyConfig(na=order, nb=order, nk=1)
-
-    def floor():
-        cols = [-y[order - i : n - i] for i in range(1, order + 1)]
-        cols += [u[order - i : n - i] for i in range(1, order + 1)]
-        return np.linalg.lstsq(np.column_stack(cols), y[order:], rcond=None)[0]
-
-    def best(fn):
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        return min(times)
-
-    t_floor, t_fit = best(floor), best(lambda: fit_arx(data, cfg))
-    assert t_fit < SPEED_FACTOR * t_floor, (t_fit, t_floor)

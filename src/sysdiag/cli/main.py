@@ -12,9 +12,7 @@ import traceback
 import click
 
 from sysdiag import __version__
-from sysdiag.errors import SysdiagError
-
-EXIT_OK, EXIT_VERDICT, EXIT_USAGE, EXIT_ESTIMATION, EXIT_INTERNAL = 0, 1, 2, 3, 4
+from sysdiag.errors import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, SysdiagError
 
 COMMANDS = {
     "acquire": ("sysdiag.cli.acquire", "acquire"),

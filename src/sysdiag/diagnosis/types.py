@@ -11,8 +11,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 
 def _num(x):
     """A float (None for None or a non-finite value), for the artifact."""
@@ -269,8 +267,3 @@ class Diagnosis:
             "datasets": [d.to_dict() for d in self.datasets],
             "baseline": self.baseline,
         }
-
-
-def as_list(x) -> list[float]:
-    """A float list from an array-like (for the artifact)."""
-    return [float(v) for v in np.atleast_1d(np.asarray(x, dtype=float))]

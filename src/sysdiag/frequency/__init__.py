@@ -1,55 +1,24 @@
-"""Frequency responses: the computations behind ``sysdiag bode``.
-
-Public API (implemented in the modules named below and re-exported here):
-
-* :class:`FrequencyResponse` -- response ``(n, ny, nu)`` with optional bands and coherence,
-  and :func:`frequency_grid`, a log or linear grid in Hz up to Nyquist
-  (:mod:`sysdiag.frequency.response`);
-* :func:`frf_columns` -- the CSV export columns, and :func:`coherent_band` -- frequency ranges
-  where the coherence exceeds a threshold (:mod:`sysdiag.frequency.report`);
-* :func:`model_frequency_response` -- a model's response with delta-method or Monte Carlo
-  bands (:mod:`sysdiag.frequency.model`);
-* :func:`spectral_estimate` -- H1, H2, Hv (Welch), ETFE and spa estimates from data with
-  coherence and random-error bands (:mod:`sysdiag.frequency.spectral`, on the spectral
-  matrices of :mod:`sysdiag.frequency.spectra`);
-* :func:`periodic_estimate` -- period averaging of a multisine response
-  (:mod:`sysdiag.frequency.periodic`).
-
-What ``bode`` reports per channel pair (modes, peaks, DC gain) is in
-:mod:`sysdiag.frequency.peaks`.
+"""Frequency responses: the container and grids, a model's response with bands, H1/H2/Hv/ETFE/spa
+and periodic estimates from data, coherent bands, and what ``bode`` reports per pair (modes, peaks).
 """
 
-from __future__ import annotations
+import lazy_loader
 
-from sysdiag.frequency.model import model_frequency_response, state_space_response
-from sysdiag.frequency.periodic import periodic_estimate
-from sysdiag.frequency.report import PAIR_QUANTITIES, coherent_band, frf_column_name, frf_columns
-from sysdiag.frequency.response import (
-    DEFAULT_CONFIDENCE,
-    LINEAR_BAND_MAX_EPS,
-    FrequencyResponse,
-    frequency_grid,
+__getattr__, __dir__, __all__ = lazy_loader.attach(
+    __name__,
+    submod_attrs={
+        "response": [
+            "DEFAULT_CONFIDENCE",
+            "LINEAR_BAND_MAX_EPS",
+            "FrequencyResponse",
+            "frequency_grid",
+        ],
+        "model": ["model_frequency_response", "state_space_response"],
+        "periodic": ["periodic_estimate"],
+        "report": ["PAIR_QUANTITIES", "coherent_band", "frf_column_name", "frf_columns"],
+        "spectra": ["SpectralMatrices", "etfe_spectra", "spa_spectra", "welch_spectra"],
+        "spectral": ["METHODS", "frf_from_spectra", "spectral_estimate"],
+        "peaks": ["Mode", "data_peak", "model_modes", "model_peak"],
+        "config": ["BodeConfig"],
+    },
 )
-from sysdiag.frequency.spectra import SpectralMatrices, etfe_spectra, spa_spectra, welch_spectra
-from sysdiag.frequency.spectral import METHODS, frf_from_spectra, spectral_estimate
-
-__all__ = [
-    "DEFAULT_CONFIDENCE",
-    "LINEAR_BAND_MAX_EPS",
-    "METHODS",
-    "PAIR_QUANTITIES",
-    "FrequencyResponse",
-    "SpectralMatrices",
-    "coherent_band",
-    "etfe_spectra",
-    "frequency_grid",
-    "frf_column_name",
-    "frf_columns",
-    "frf_from_spectra",
-    "model_frequency_response",
-    "periodic_estimate",
-    "spa_spectra",
-    "spectral_estimate",
-    "state_space_response",
-    "welch_spectra",
-]
