@@ -15,13 +15,13 @@ from sysdiag.errors import EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.pem.estimator import fit_pem
 from sysdiag.modal.analysis import (
-    frequency_damping,
     lscf_fit,
     lsfd_residues,
     mac,
     modal_analysis,
     stabilization_chart_data,
 )
+from sysdiag.model.poles import frequency_damping
 from sysdiag.model.types import Model, PolyBlock, StateSpaceBlock
 from sysdiag.plants.simulate import simulate
 

@@ -52,8 +52,8 @@ from scipy import stats
 
 from sysdiag.diagnosis.param_change import PHYSICAL_NAMES, Physical, _inverse, first_pair_poles
 from sysdiag.diagnosis.types import DetectorResult, Fault
-from sysdiag.modal.analysis import frequency_damping
 from sysdiag.model.delta import STD_STEP, Z95, model_with_parameters, numerical_jacobian
+from sysdiag.model.poles import frequency_damping
 from sysdiag.model.types import Model
 
 SDOF_SIGNATURES = {

@@ -9,7 +9,13 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
     submod_attrs={
         "types": ["Model", "PolyBlock", "PolyOrders", "StateSpaceBlock"],
         "simulate": ["predict", "residuals"],
-        "poles": ["PoleModes", "continuous_poles", "pole_modes"],
+        "poles": [
+            "PoleModes",
+            "continuous_poles",
+            "frequency_damping",
+            "pole_modes",
+            "slowest_time_constant",
+        ],
         "statespace": ["simulate_discrete_ss"],
         "delta": ["delta_method", "model_with_parameters"],
     },

@@ -59,3 +59,43 @@ def pole_modes(z, ts: float) -> PoleModes:
         zeta = np.where(wn > 0, -s.real / np.where(wn > 0, wn, 1.0), np.nan)
         tau = np.where(s.real != 0, -1.0 / np.where(s.real != 0, s.real, 1.0), np.inf)
     return PoleModes(s=s, wn_rad_s=wn, fn_hz=wn / (2 * np.pi), zeta=zeta, tau_s=tau)
+
+
+def frequency_damping(p: complex, ts: float) -> tuple[complex, float, float]:
+    """Continuous-equivalent pole, natural frequency and damping ratio of one discrete pole.
+
+    Takes ``abs`` of the scalar (the C library's ``hypot``), not the vectorised ``|s|`` of
+    :func:`pole_modes`, which can differ from it in the last bit: these values feed finite
+    differences (the delta method of :mod:`sysdiag.modal.analysis`,
+    :func:`sysdiag.diagnosis.isolation.mode_changes`) and shaper designs, which magnify it.
+
+    Parameters
+    ----------
+    p : complex
+        Pole in the z-plane (not at the origin).
+    ts : float
+        Sample time in s.
+
+    Returns
+    -------
+    s : complex
+        ``ln(p) / ts``.
+    wn : float
+        ``|s|`` in rad/s.
+    zeta : float
+        ``-Re(s) / |s|``.
+    """
+    s = complex(continuous_poles(p, ts))
+    wn = abs(s)
+    return s, wn, -s.real / wn
+
+
+def slowest_time_constant(z, ts: float) -> float:
+    """Time constant ``-ts / ln|z|`` of the slowest decaying pole (``0 < |z| < 1``).
+
+    Returns ``ts`` when no pole decays (all at the origin, on or outside the unit circle): the
+    shortest time a sampled response can settle in.
+    """
+    mags = np.abs(np.asarray(z, dtype=complex))
+    mags = mags[(mags > 0) & (mags < 1)]
+    return float(-ts / np.log(mags.max())) if mags.size else ts

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysdiag.errors import EstimationError, InputDataError
+from sysdiag.model.poles import slowest_time_constant
 from sysdiag.pid.config import PidConfig
 from sysdiag.pid.loop import Pid, is_stable
 from sysdiag.pid.metrics import frequency_grid, sensitivity_peak
@@ -99,11 +100,7 @@ def direction(plant: LoopPlant) -> float:
 
 def _slow_time(plant: LoopPlant) -> float:
     p = plant.poles()
-    p = p[np.abs(p - 1.0) > 1e-6]
-    mags = np.abs(p[np.abs(p) > 0])
-    if mags.size == 0:
-        return plant.ts
-    return float(-plant.ts / np.log(np.max(mags)))
+    return slowest_time_constant(p[np.abs(p - 1.0) > 1e-6], plant.ts)
 
 
 def step_response(plant: LoopPlant, n: int) -> np.ndarray:

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sysdiag.model.poles import slowest_time_constant
 from sysdiag.shaping.config import ShapeConfig
 from sysdiag.shaping.design import Shaper, TargetMode, theory_residual, undamped_residual
 
@@ -72,9 +73,7 @@ class Plant:
 
     def slow_time(self) -> float:
         """Time constant (s) of the slowest decaying pole."""
-        p = np.roots(self.den) if self.den.size > 1 else np.zeros(0)
-        mags = np.abs(p[(np.abs(p) > 0) & (np.abs(p) < 1)])
-        return float(-self.ts / np.log(mags.max())) if mags.size else self.ts
+        return slowest_time_constant(np.roots(self.den) if self.den.size > 1 else [], self.ts)
 
 
 def modal_coordinate(pole: complex, u: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from sysdiag.errors import InputDataError
+from sysdiag.model.poles import slowest_time_constant
 from sysdiag.shaping.config import ShapeConfig
 from sysdiag.shaping.design import Shaper, TargetMode
 from sysdiag.shaping.evaluate import Plant
@@ -59,9 +60,7 @@ def shaper_slow_time(sh: Shaper) -> float:
     time constant (``ts`` when it has no pole inside the unit circle)."""
     if sh.is_fir:
         return sh.duration_s
-    poles = np.concatenate([np.roots(s[3:]) for s in sh.sos])
-    mags = np.abs(poles[np.abs(poles) > 0])
-    return float(-sh.ts / np.log(mags.max())) if mags.size and mags.max() < 1 else sh.ts
+    return slowest_time_constant(np.concatenate([np.roots(s[3:]) for s in sh.sos]), sh.ts)
 
 
 def simulation_tail(plant: Plant, shapers: list[Shaper]) -> float:
