@@ -36,8 +36,8 @@ KALMAN_GAIN = 0.5
 OE_PARAM_TOL = 0.05
 #: Modal conversion of exact ZOH poles (relative).
 MODAL_REL_TOL = 1e-9
-#: numba-compiled loop against the plain Python one (relative).
-JIT_REL_TOL = 1e-9
+#: numba-compiled loop against the plain Python one (relative to each parameter's largest value).
+JIT_REL_TOL = 1e-12
 
 # --- plants ---------------------------------------------------------------------------------
 ARX_A = [1.0, -1.5, 0.7]
@@ -339,7 +339,10 @@ def test_compiled_loop_matches_python(method):
         cfg, kw = _cfg(rls_method="rpem", na=0, nf=2, forgetting=0.995), {"oe_form": method}
     _, py = fit_recursive(data, cfg, jit=False, **kw)
     _, jit = fit_recursive(data, cfg, jit=True, **kw)
-    np.testing.assert_allclose(jit.theta, py.theta, rtol=JIT_REL_TOL, atol=0.0)
+    # relative to each parameter's scale over the record (entries pass through zero)
+    scale = np.max(np.abs(py.theta), axis=0)
+    worst = float(np.max(np.max(np.abs(jit.theta - py.theta), axis=0) / scale))
+    assert worst < JIT_REL_TOL, worst
 
 
 @pytest.mark.slow
