@@ -96,7 +96,7 @@ def test_artifacts_envelope_and_companions(nozzle, bode_png):
     dfr, denv = read_frf(bode_png[1])
     assert env["kind"] == denv["kind"] == "frf"
     paths = [i["path"] for i in env["inputs"]]
-    assert paths == [Path(model).as_posix(), Path(data).as_posix()]
+    assert paths == [Path(model).name, Path(data).name]
     assert all(len(i["sha256"]) == 64 for i in env["inputs"])
     assert env["config"]["bode"]["method"] == "h1" and env["config"]["bode"]["nperseg"] == 1024
     assert env["seed"] == 0

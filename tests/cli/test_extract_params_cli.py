@@ -161,7 +161,7 @@ def test_artifact_envelope_and_byte_identical_reruns(sysdiag, nozzle, tmp_path):
     assert a.read_bytes() == b.read_bytes()
     env = json.loads(a.read_text())["envelope"]
     assert env["kind"] == "params"
-    assert env["inputs"][0] == {"path": model.as_posix(), "sha256": sha256_file(model)}
+    assert env["inputs"][0] == {"path": model.name, "sha256": sha256_file(model)}
     assert env["config"]["extract_params"]["quantity"] == "displacement"  # resolved
 
 

@@ -113,7 +113,8 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
     A failed or interrupted run removes the temporary file, so no partial output is ever left
-    under the requested name.
+    under the requested name. The file gets the mode a plain ``open`` would give it (0666 less
+    the umask: 0644 under umask 022), not the 0600 of a temporary file.
 
     Parameters
     ----------
@@ -133,11 +134,19 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, final)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+def _umask() -> int:
+    """The process umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def text_writer(text: str) -> Writer:

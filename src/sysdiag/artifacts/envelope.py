@@ -36,8 +36,10 @@ def make_envelope(
     kind : str
         One of ``KINDS``.
     inputs : list of path-like or None, optional
-        Files the artifact was computed from, in order; each is recorded with its sha256. A
-        ``None`` entry (an optional file that was not given, e.g. no config) is skipped.
+        Files the artifact was computed from, in order; each is recorded by its file name and
+        sha256 (not the path as typed, so the same run from another folder gives the same
+        artifact). A ``None`` entry (an optional file that was not given, e.g. no config) is
+        skipped.
     config : dict, optional
         The resolved config section used.
     seed : int, optional
@@ -48,6 +50,11 @@ def make_envelope(
     dict
         Envelope with ``kind``, ``schema_version``, ``sysdiag_version``, ``inputs``, ``config``,
         ``seed``. No time stamp: the same inputs give byte-identical artifacts.
+
+    Raises
+    ------
+    InputDataError
+        If an input is not a readable file (a missing input is an error, never a null hash).
     """
     if kind not in KINDS:
         raise ValueError(f"unknown artifact kind {kind!r}")
@@ -56,8 +63,9 @@ def make_envelope(
         if p is None:
             continue
         p = Path(p)
-        digest = sha256_file(p) if p.is_file() else None
-        files.append({"path": p.as_posix(), "sha256": digest})
+        if not p.is_file():
+            raise InputDataError(f"{p}: input file not found")
+        files.append({"path": p.name, "sha256": sha256_file(p)})
     return {
         "kind": kind,
         "schema_version": SCHEMA_VERSION,

@@ -6,6 +6,7 @@ import json
 import os
 from pathlib import Path
 
+from sysdiag import __version__
 from sysdiag.artifacts.atomic import (
     DATASET_SUFFIXES,
     JSON_SUFFIXES,
@@ -16,6 +17,9 @@ from sysdiag.artifacts.envelope import check_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.errors import InputDataError
 from sysdiag.model.types import Model
+
+#: The descriptive text of a MAT 5 file's 128-byte header (its first 116 bytes), fixed.
+MAT_HEADER = f"MATLAB 5.0 MAT-file, written by sysdiag {__version__}".ljust(116).encode("ascii")
 
 
 def write_model(path: str | os.PathLike, model: Model, envelope: dict) -> Path:
@@ -54,7 +58,9 @@ def read_model(path: str | os.PathLike) -> tuple[Model, dict]:
 def export_mat(path: str | os.PathLike, model: Model) -> Path:
     """Export a model for MATLAB: ``num``/``den`` cell arrays per channel pair and ``A,B,C,D``.
 
-    Written atomically with :func:`scipy.io.savemat`; ``Ts`` holds the sample time.
+    Written atomically with :func:`scipy.io.savemat`; ``Ts`` holds the sample time. The header
+    text, where savemat puts the creation time, is replaced by a fixed one
+    (:data:`MAT_HEADER`), so the same model gives a byte-identical file.
     """
     import numpy as np
     import scipy.io
@@ -82,6 +88,8 @@ def export_mat(path: str | os.PathLike, model: Model) -> Path:
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as fh:
             scipy.io.savemat(fh, content)
+            fh.seek(0)
+            fh.write(MAT_HEADER)
     return Path(path)
 
 
