@@ -8,6 +8,9 @@ EXIT_VERDICT = 1
 EXIT_USAGE = 2
 EXIT_ESTIMATION = 3
 EXIT_INTERNAL = 4
+#: A run stopped by a signal exits 128 + the signal number, as a shell reports it.
+EXIT_SIGINT = 130
+EXIT_SIGTERM = 143
 
 
 class SysdiagError(Exception):
@@ -64,3 +67,21 @@ class EstimationError(SysdiagError):
     """Estimation failed: poor excitation, no convergence, singular problem (exit 3)."""
 
     exit_code = EXIT_ESTIMATION
+
+
+class Interrupted(BaseException):
+    """The run was stopped by SIGINT (Ctrl-C) or SIGTERM (exit 130 or 143).
+
+    A ``BaseException``, like ``KeyboardInterrupt``, so that no ``except Exception`` on the way
+    turns it into a data or internal error; outputs being written are discarded.
+
+    Parameters
+    ----------
+    signum : int
+        The signal number.
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = int(signum)
+        self.exit_code = 128 + self.signum

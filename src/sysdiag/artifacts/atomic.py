@@ -15,7 +15,7 @@ import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
-from sysdiag.errors import OutputPathError
+from sysdiag.errors import Interrupted, OutputPathError
 
 #: File suffixes of the artifacts (lower case).
 JSON_SUFFIXES = (".json",)
@@ -23,6 +23,9 @@ CSV_SUFFIXES = (".csv",)
 HDF5_SUFFIXES = (".h5", ".hdf5")
 DATASET_SUFFIXES = HDF5_SUFFIXES + CSV_SUFFIXES
 MAT_SUFFIXES = (".mat",)
+
+#: The signal received while this process was running, if any (set by :func:`note_interrupt`).
+_pending_signal: int | None = None
 
 #: Writes one output to the temporary path it is given.
 Writer = Callable[[Path], None]
@@ -134,6 +137,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
+        raise_if_interrupted()
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, final)
     except BaseException:
@@ -147,6 +151,29 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def note_interrupt(signum: int) -> None:
+    """Record that a stopping signal arrived.
+
+    Some libraries swallow an exception raised inside their callbacks (HDF5 does), so a signal
+    handler records the signal here as well as raising: :func:`atomic_output` then refuses to
+    put any output in place for the rest of the run.
+    """
+    global _pending_signal
+    _pending_signal = int(signum)
+
+
+def clear_interrupt() -> None:
+    """Forget a recorded signal (at the start of a run in a process that runs several)."""
+    global _pending_signal
+    _pending_signal = None
+
+
+def raise_if_interrupted() -> None:
+    """Raise :class:`~sysdiag.errors.Interrupted` if a stopping signal has been recorded."""
+    if _pending_signal is not None:
+        raise Interrupted(_pending_signal)
 
 
 def text_writer(text: str) -> Writer:

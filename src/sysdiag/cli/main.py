@@ -1,18 +1,26 @@
 """The ``sysdiag`` command group and the one place where errors become exit codes.
 
 Exit codes: 0 done (or a verdict that passed), 1 a failed verdict, 2 bad usage, config or input
-data, 3 estimation failed, 4 internal error (traceback only with ``--debug``).
+data, 3 estimation failed, 4 internal error (traceback only with ``--debug``), 130 and 143
+stopped by SIGINT and SIGTERM (no output is left behind).
 """
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 import traceback
 
 import click
 
 from sysdiag import __version__
-from sysdiag.errors import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, SysdiagError
+from sysdiag.artifacts.atomic import clear_interrupt, note_interrupt, raise_if_interrupted
+from sysdiag.errors import EXIT_INTERNAL, EXIT_OK, EXIT_USAGE, Interrupted, SysdiagError
+
+#: Signals that stop a run cleanly: outputs being written are discarded, exit 128 + signal.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 COMMANDS = {
     "acquire": ("sysdiag.cli.acquire", "acquire"),
@@ -65,15 +73,41 @@ def _debug_requested(argv: list[str]) -> bool:
     return "--debug" in argv
 
 
+def _stop(signum, frame):
+    note_interrupt(signum)
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """SIGINT and SIGTERM raise :class:`Interrupted` while the block runs (main thread only)."""
+    clear_interrupt()
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, _stop) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the command line with ``argv`` and return the exit code (never raises)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_requested(argv)
     try:
-        cli.main(
-            args=[a for a in argv if a != "--debug"], prog_name="sysdiag", standalone_mode=False
-        )
+        with _stop_on_signals():
+            cli.main(
+                args=[a for a in argv if a != "--debug"], prog_name="sysdiag", standalone_mode=False
+            )
+            raise_if_interrupted()  # a signal some library swallowed still stops the run
         return EXIT_OK
+    except Interrupted as exc:
+        name = signal.Signals(exc.signum).name
+        click.echo(f"error: interrupted by {name}; unfinished outputs were discarded", err=True)
+        return exc.exit_code
     except SysdiagError as exc:
         if debug:
             traceback.print_exc()
