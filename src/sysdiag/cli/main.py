@@ -8,6 +8,7 @@ stopped by SIGINT and SIGTERM (no output is left behind).
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 import sys
 import threading
@@ -47,7 +48,23 @@ class LazyGroup(click.Group):
         import importlib
 
         module, attr = COMMANDS[name]
-        return getattr(importlib.import_module(module), attr)
+        command = getattr(importlib.import_module(module), attr)
+        if command.callback is not None and not getattr(command, "_outputs_checked", False):
+            command.callback = _checking_outputs(command.callback)
+            command._outputs_checked = True
+        return command
+
+
+def _checking_outputs(callback):
+    """``callback`` that first refuses an output naming one of the command's inputs."""
+    from sysdiag.cli.options import check_outputs_are_not_inputs
+
+    @functools.wraps(callback)
+    def checked(*args, **params):
+        check_outputs_are_not_inputs(params)
+        return callback(*args, **params)
+
+    return checked
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

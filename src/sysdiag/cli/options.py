@@ -8,6 +8,7 @@ naming a folder of plots is :func:`plot_option`, the same for every command.
 
 from __future__ import annotations
 
+import os
 import sys
 import types
 import typing
@@ -291,3 +292,47 @@ def _is_model(tp) -> bool:
     from pydantic import BaseModel
 
     return isinstance(tp, type) and issubclass(tp, BaseModel)
+
+
+#: The parameters through which a command writes files; every other file it is given it reads.
+OUTPUT_PARAMS = ("out_path", "export_path", "trajectory_path", "report_path")
+
+
+def _input_files(params: Mapping) -> list[str]:
+    files = []
+    for key, value in params.items():
+        if key in OUTPUT_PARAMS:
+            continue
+        for v in value if isinstance(value, list | tuple) else [value]:
+            if isinstance(v, str | os.PathLike) and os.path.isfile(v):
+                files.append(os.fspath(v))
+    return files
+
+
+def check_outputs_are_not_inputs(params: Mapping) -> None:
+    """Refuse, before any work, an output that names one of the command's inputs or another output.
+
+    The same file through another spelling or a symlink counts (``os.path.samefile``), so
+    ``acquire --from rec.csv -o ./rec.csv`` cannot replace a raw recording.
+
+    Raises
+    ------
+    UsageError
+        One line naming the output and the input it would overwrite (exit 2).
+    """
+    from sysdiag.errors import UsageError
+
+    outputs = [os.fspath(params[k]) for k in OUTPUT_PARAMS if params.get(k)]
+    inputs = _input_files(params)
+    for k, out in enumerate(outputs):
+        if not os.path.exists(out):
+            if os.path.abspath(out) in {os.path.abspath(o) for o in outputs[:k]}:
+                raise UsageError(f"{out}: named as two outputs of this command")
+            continue
+        for other in [*inputs, *outputs[:k]]:
+            if os.path.exists(other) and os.path.samefile(out, other):
+                role = "an input" if other in inputs else "another output"
+                raise UsageError(
+                    f"{out}: is also {role} of this command ({other})",
+                    hint="write the output under another name; inputs are never modified",
+                )
