@@ -26,6 +26,13 @@ from sysdiag.data import Channel, IOData
 from sysdiag.errors import InputDataError, OutputPathError
 
 CHUNK_SAMPLES = 65536
+#: A dataset's time step may deviate from its ``ts`` by this fraction and still be read: wide
+#: enough for the jitter an import accepts, narrow enough to catch a swapped, repeated or
+#: missing row in a file edited by hand.
+READ_STEP_TOLERANCE = 0.5
+#: The meta key of a dataset of estimates over time (identify --trajectory): its values may be
+#: NaN where an estimate is not defined yet, so only its time column must be finite.
+TRAJECTORY_META_KEY = "trajectory_of"
 CSV_MAGIC = "# sysdiag-dataset"
 
 
@@ -264,6 +271,7 @@ class DatasetReader:
                     if name not in f:
                         raise InputDataError(f"{self.path}: dataset '{name}' is missing")
                 self.n_samples = int(f["time"].shape[0])
+                shapes = {name: tuple(f[name].shape) for name in ("time", "u", "y")}
         except InputDataError:
             raise
         except Exception as exc:  # h5py raises OSError/KeyError/ValueError on broken files
@@ -271,6 +279,12 @@ class DatasetReader:
                 f"{self.path}: not a readable HDF5 dataset (truncated or corrupt: {_short(exc)})"
             ) from exc
         self._set_channels(channels)
+        n, nu, ny = self.n_samples, len(self.inputs), len(self.outputs)
+        if shapes != {"time": (n,), "u": (n, nu), "y": (n, ny)}:
+            raise InputDataError(
+                f"{self.path}: arrays of shapes {shapes} do not match {nu} input and {ny} output "
+                "channel(s) over the time column"
+            )
         self.format = "hdf5"
 
     # -- CSV ----------------------------------------------------------------------------------
@@ -323,7 +337,46 @@ class DatasetReader:
         self.outputs = [c for c in chans if c.role != "input"]
 
     def iter_chunks(self, chunk_samples: int = CHUNK_SAMPLES) -> Iterator[tuple]:
-        """Yield ``(t, u, y)`` blocks of at most ``chunk_samples`` samples."""
+        """Yield ``(t, u, y)`` blocks of at most ``chunk_samples`` samples, each checked.
+
+        The checks of an import, on the file as it is now (it may have been edited): every
+        value finite, time increasing by ``ts`` (within :data:`READ_STEP_TOLERANCE`), the
+        channel counts of the header.
+
+        Raises
+        ------
+        InputDataError
+            Naming the file, the data row (1-based) and the column at fault.
+        """
+        row, last_t = 0, None
+        for t, u, y in self._raw_chunks(chunk_samples):
+            self._check_block(t, u, y, row, last_t)
+            if t.size:
+                row, last_t = row + t.size, float(t[-1])
+            yield t, u, y
+
+    def _check_block(self, t, u, y, row: int, last_t: float | None) -> None:
+        columns = ["time_s", *(c.column for c in self.inputs), *(c.column for c in self.outputs)]
+        block = np.column_stack([t, u, y]) if t.size else np.zeros((0, len(columns)))
+        bad = ~np.isfinite(block)
+        if TRAJECTORY_META_KEY in self.meta:
+            bad[:, 1:] = False
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            raise InputDataError(
+                f"{self.path}: data row {row + r + 1}, column '{columns[c]}': "
+                f"{block[r, c]} is not a finite number"
+            )
+        steps = np.diff(np.concatenate([[last_t], t]) if last_t is not None else t)
+        off = np.flatnonzero(np.abs(steps - self.ts) > READ_STEP_TOLERANCE * self.ts)
+        if off.size:
+            k = int(off[0]) + (0 if last_t is not None else 1)
+            raise InputDataError(
+                f"{self.path}: data row {row + k + 1}: time {t[k]:.10g} s does not follow the "
+                f"previous row by ts = {self.ts:.10g} s (rows out of order, repeated or missing)"
+            )
+
+    def _raw_chunks(self, chunk_samples: int) -> Iterator[tuple]:
         if self.format == "hdf5":
             import h5py
 
@@ -365,9 +418,29 @@ class DatasetReader:
                 row += arr.shape[0]
                 yield arr[:, 0], arr[:, 1 : 1 + nu], arr[:, 1 + nu : 1 + nu + ny]
         except ValueError as exc:
-            raise InputDataError(
-                f"{self.path}: non-numeric value after data row {row} ({_short(exc)})"
-            ) from exc
+            raise InputDataError(self._non_numeric(row, expected) or f"{self.path}: {exc}") from exc
+
+    def _non_numeric(self, row: int, columns: list[str]) -> str | None:
+        """The first non-numeric cell at or after data row ``row`` (0-based), as a message."""
+        seen = 0
+        with open(self.path, encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("#") or not line.strip():
+                    continue
+                if seen == 0:  # the column header row
+                    seen = 1
+                    continue
+                if seen > row:
+                    for name, cell in zip(columns, line.rstrip("\n").split(","), strict=False):
+                        try:
+                            float(cell)
+                        except ValueError:
+                            return (
+                                f"{self.path}: data row {seen}, column '{name}': {cell.strip()!r} "
+                                "is not a number"
+                            )
+                seen += 1
+        return None
 
     def read(self) -> IOData:
         """Load the whole dataset as :class:`IOData`."""
@@ -380,7 +453,9 @@ class DatasetReader:
         t = np.concatenate(ts) if ts else np.zeros(0)
         u = np.concatenate(us) if us else np.zeros((0, nu))
         y = np.concatenate(ys) if ys else np.zeros((0, ny))
-        t0 = float(t[0]) if t.size else self.t0
+        if t.size == 0:
+            raise InputDataError(f"{self.path}: the dataset holds no samples")
+        t0 = float(t[0])
         return IOData(u, y, self.ts, self.inputs, self.outputs, t0, dict(self.meta))
 
 
