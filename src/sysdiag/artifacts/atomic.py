@@ -57,7 +57,21 @@ def check_output_path(path: str | os.PathLike) -> Path:
         )
     if p.is_dir():
         raise OutputPathError(f"{p}: is a folder, expected a file name")
+    _check_writable(parent, p)
     return p
+
+
+def _check_writable(folder: Path, path: Path) -> None:
+    """Refuse a folder this process cannot create files in (read-only, no permission), now."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=folder)
+    except OSError as exc:
+        raise OutputPathError(
+            f"{path}: cannot write in folder '{folder}' ({exc.strerror or exc})",
+            hint="choose a writable folder for the outputs",
+        ) from exc
+    os.close(fd)
+    os.unlink(probe)
 
 
 def check_output_file(path: str | os.PathLike, suffixes: Sequence[str], what: str) -> Path:
@@ -108,6 +122,7 @@ def check_plot_folder(path: str | os.PathLike) -> Path:
         raise OutputPathError(
             f"{p}: folder '{parent}' does not exist", hint=f"create it first: mkdir -p {parent}"
         )
+    _check_writable(p if p.exists() else parent, p / "plot")
     return p
 
 
@@ -130,16 +145,22 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         The temporary file to write.
     """
     final = check_output_path(path)
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{final.name}.", suffix=".part", dir=str(final.parent) or "."
-    )
+    try:
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=f".{final.name}.", suffix=".part", dir=str(final.parent) or "."
+        )
+    except OSError as exc:
+        raise OutputPathError(f"{final}: cannot be written ({exc.strerror or exc})") from exc
     os.close(fd)
     tmp = Path(tmp_name)
     try:
         yield tmp
         raise_if_interrupted()
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, final)
+        try:
+            os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, final)
+        except OSError as exc:
+            raise OutputPathError(f"{final}: cannot be written ({exc.strerror or exc})") from exc
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
