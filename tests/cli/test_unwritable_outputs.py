@@ -28,9 +28,17 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+def _user_can_run_sysdiag() -> bool:
+    """Whether the unprivileged user can import sysdiag here (its folders may be private)."""
+    probe = [*AS_USER, sys.executable, "-c", "import sysdiag.cli.main"]
+    return subprocess.run(probe, capture_output=True, cwd="/").returncode == 0
+
+
 @pytest.fixture(scope="module")
 def rig():
     """A world-readable folder with a dataset, and a read-only folder inside it."""
+    if AS_USER and not _user_can_run_sysdiag():
+        pytest.skip("the unprivileged user cannot read this checkout or its venv")
     folder = Path(tempfile.mkdtemp(prefix="sysdiag-ro-"))
     folder.chmod(0o755)
     data = folder / "data.h5"
