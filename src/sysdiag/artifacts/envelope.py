@@ -91,7 +91,12 @@ def check_envelope(envelope: dict, expected_kind: str, path: str | os.PathLike) 
             hint=_kind_hint(expected_kind),
         )
     version = envelope.get("schema_version")
-    if not isinstance(version, int) or version > SCHEMA_VERSION:
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise InputDataError(
+            f"{path}: envelope field 'schema_version' must be a whole number, not "
+            f"{type(version).__name__} {version!r}"
+        )
+    if version > SCHEMA_VERSION:
         raise InputDataError(
             f"{path}: schema version {version} is newer than this sysdiag understands "
             f"({SCHEMA_VERSION})",

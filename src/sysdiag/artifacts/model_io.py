@@ -50,9 +50,84 @@ def read_artifact_json(path: str | os.PathLike, kind: str) -> dict:
 
 
 def read_model(path: str | os.PathLike) -> tuple[Model, dict]:
-    """Read a model artifact; returns the model and its envelope."""
+    """Read a model artifact; returns the model and its envelope.
+
+    The file is checked as it is now (it may have been edited by hand): the public fields are
+    present and of their types, ``parameters`` and ``orders`` agree with the polynomial or
+    state-space blocks the model is rebuilt from, and the covariance is square over the
+    parameters.
+
+    Raises
+    ------
+    InputDataError
+        One line naming the file and the field at fault.
+    """
     payload = read_artifact_json(path, "model")
-    return Model.from_dict(payload, source=str(path)), payload["envelope"]
+    _check_fields(payload, path)
+    model = Model.from_dict(payload, source=str(path))
+    _check_consistent(payload, model, path)
+    return model, payload["envelope"]
+
+
+#: Public fields of a model artifact and the JSON types they must have.
+MODEL_FIELDS = {
+    "structure": (str, "a string"),
+    "ts": ((int, float), "a number"),
+    "inputs": (list, "a list of channels"),
+    "outputs": (list, "a list of channels"),
+    "parameters": (dict, "an object with names, values and std"),
+    "orders": ((list, dict), "a list (polynomial) or an object (state space)"),
+}
+REWRITE_HINT = "rewrite the model with `sysdiag identify`"
+#: Relative agreement of ``parameters.values`` with the blocks (both are written rounded alike).
+PARAMETER_RTOL = 1e-9
+
+
+def _check_fields(payload: dict, path) -> None:
+    for key, (types, what) in MODEL_FIELDS.items():
+        if key not in payload:
+            raise InputDataError(
+                f"{path}: field '{key}' is missing", hint="rewrite it with identify"
+            )
+        value = payload[key]
+        if not isinstance(value, types) or isinstance(value, bool):
+            raise InputDataError(
+                f"{path}: field '{key}' must be {what}, not {type(value).__name__}"
+            )
+    if not payload["ts"] > 0:
+        raise InputDataError(f"{path}: field 'ts' must be positive, not {payload['ts']}")
+    if ("polynomial" in payload) == ("state_space" in payload):
+        raise InputDataError(f"{path}: needs exactly one of the fields 'polynomial', 'state_space'")
+    values = payload["parameters"].get("values")
+    if not isinstance(values, list) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in values
+    ):
+        raise InputDataError(f"{path}: field 'parameters.values' must be a list of numbers")
+
+
+def _check_consistent(payload: dict, model: Model, path) -> None:
+    import numpy as np
+
+    theta = model.parameter_vector()
+    values = np.asarray(payload["parameters"]["values"], dtype=float)
+    if values.shape != theta.shape or not np.allclose(values, theta, rtol=PARAMETER_RTOL, atol=0):
+        raise InputDataError(
+            f"{path}: field 'parameters.values' ({values.size}) does not match the model's "
+            f"blocks ({theta.size} parameters)",
+            hint=REWRITE_HINT,
+        )
+    orders = [b.orders for b in model.poly] if model.poly else {"nx": int(model.ss.A.shape[0])}
+    if dumps(payload["orders"]) != dumps(orders):
+        raise InputDataError(f"{path}: field 'orders' does not match the model's blocks")
+    cov = payload.get("covariance")
+    if cov is not None:
+        c = np.asarray(cov, dtype=float) if isinstance(cov, list) else np.zeros(0)
+        n = theta.size
+        if c.ndim != 2 or c.shape[0] != c.shape[1] or (n and c.shape[0] != n):
+            raise InputDataError(
+                f"{path}: field 'covariance' must be a square {n} x {n} matrix, "
+                f"not of shape {c.shape}"
+            )
 
 
 def export_mat(path: str | os.PathLike, model: Model) -> Path:
