@@ -32,16 +32,30 @@ def check(path, overrides, out: Output):
     from sysdiag.config.schema import dump_section
 
     cfg = load_config(path, list(overrides))
-    if out.json:
-        out.result_json({"file": path, "valid": True, "config": dump_section(cfg)})
-        return
-    sections = [k for k in ("system", "acquire") if k in cfg.model_fields_set]
+    every = [field.alias or name for name, field in type(cfg).model_fields.items()]
+    given = [field.alias or name for name, field in type(cfg).model_fields.items()
+             if name in cfg.model_fields_set]  # fmt: skip
     experiments = sorted(cfg.acquire.experiments)
-    out.log(f"{path}: valid", level=0)
-    if sections:
-        out.log(f"  sections: {', '.join(sections)}", level=0)
+    if out.json:
+        out.result_json(
+            {
+                "file": path,
+                "valid": True,
+                "sections_in_file": given,
+                "sections_validated": every,
+                "experiments": experiments,
+                "config": dump_section(cfg),
+            }
+        )
+        return
+    if out.verbosity < 0:
+        return
+    defaults = [s for s in every if s not in given]
+    click.echo(f"{path}: valid")
+    click.echo(f"  sections checked from the file: {', '.join(given) or 'none'}")
+    click.echo(f"  sections at their defaults: {', '.join(defaults) or 'none'}")
     if experiments:
-        out.log(f"  experiments: {', '.join(experiments)}", level=0)
+        click.echo(f"  experiments: {', '.join(experiments)}")
 
 
 @config.command("schema")

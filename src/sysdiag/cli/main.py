@@ -12,6 +12,7 @@ import functools
 import signal
 import sys
 import threading
+import time
 import traceback
 
 import click
@@ -56,13 +57,27 @@ class LazyGroup(click.Group):
 
 
 def _checking_outputs(callback):
-    """``callback`` that first refuses an output naming one of the command's inputs."""
-    from sysdiag.cli.options import check_outputs_are_not_inputs
+    """``callback`` that first refuses an output naming one of the command's inputs, and logs
+    the run on stderr with ``-v`` (inputs, outputs, wall time) and ``-vv`` (every option's
+    value, the defaults it chose included)."""
+    from sysdiag.cli.options import OUTPUT_PARAMS, check_outputs_are_not_inputs
 
     @functools.wraps(callback)
     def checked(*args, **params):
         check_outputs_are_not_inputs(params)
-        return callback(*args, **params)
+        verbosity = 0 if params.get("quiet") else int(params.get("verbose") or 0)
+        name = click.get_current_context().command_path
+        if verbosity >= 1:
+            outs = [str(params[k]) for k in OUTPUT_PARAMS if params.get(k)]
+            click.echo(f"{name}: writing {', '.join(outs) or 'no file'}", err=True)
+        if verbosity >= 2:
+            for key in sorted(k for k, v in params.items() if v not in (None, (), [])):
+                click.echo(f"{name}:   {key} = {params[key]!r}", err=True)
+        start = time.perf_counter()
+        result = callback(*args, **params)
+        if verbosity >= 1:
+            click.echo(f"{name}: done in {time.perf_counter() - start:.2f} s", err=True)
+        return result
 
     return checked
 
