@@ -132,7 +132,9 @@ def test_artifact_envelope_flags_and_byte_identical_reruns(sysdiag, trms, tmp_pa
     section = env["config"]["validate"]
     assert section["max_lag"] == 20 and section["horizon"] == 5
     assert section["min_fit_percent"] == 50 and section["require"] == ["whiteness", "independence"]
-    assert payload["tests"]["fit"]["required"] and payload["tests"]["fit"]["threshold"] == 50
+    fit = payload["tests"]["fit"]
+    assert fit["required"] and fit["reference_source"] == "estimation record"
+    assert fit["threshold"] == pytest.approx(max(50, fit["reference_percent"][0] - 20))
     assert len(payload["tests"]["whiteness"]["acf"]) == 20
     assert payload["datasets"][0]["fit"]["horizon"] == 5
 

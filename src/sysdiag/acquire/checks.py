@@ -25,7 +25,9 @@ from sysdiag.acquire.repairs import (
     resample_record,
     resample_uniform,
 )
+from sysdiag.acquire.timebase import STEP_TOLERANCE, TimeFit
 from sysdiag.config.base import StrictModel
+from sysdiag.data import format_ts_pair
 from sysdiag.errors import InputDataError
 
 _MEDIAN_STEPS = 65536
@@ -37,7 +39,7 @@ _TS_MISMATCH = 0.02  # relative difference of median step and given ts tolerated
 class ChecksConfig(StrictModel):
     """What to do about problems found in a recording (``acquire.checks``)."""
 
-    time_tolerance: float = Field(default=1e-3, gt=0, allow_inf_nan=False)
+    time_tolerance: float = Field(default=STEP_TOLERANCE, gt=0, allow_inf_nan=False)
     clipping: Literal["error", "warn", "ignore"] = "error"
     clipping_run: int = Field(default=5, ge=2)
     constant: Literal["error", "warn", "ignore"] = "error"
@@ -158,6 +160,7 @@ class _Inspector:
         self.buf: list[tuple[np.ndarray, int]] = []  # time stamps until the median step is known
         self.nominal: float | None = None
         self.max_dev = 0.0
+        self.timefit = TimeFit()  # the sample time from all stamps (see acquire.timebase)
         self.nan, self.fin = np.zeros(k, dtype=np.int64), np.zeros(k, dtype=np.int64)
         self.s1, self.s2 = np.zeros(k), np.zeros(k)
         self.lo, self.hi = np.full(k, np.inf), np.full(k, -np.inf)
@@ -195,6 +198,7 @@ class _Inspector:
                 )
             raise self.err(f"time stamp {tt[j + 1]:.10g} duplicated at row {base + j}")
         self.t_last = t[-1]
+        self.timefit.feed(t)
         if self.nominal is None:
             self.buf.append((tt, base))
             self.nbuf += len(d)
@@ -211,8 +215,9 @@ class _Inspector:
         # when resampling, a given ts is the target grid and may differ from a jittery median
         limit = tol if self.checks.nonuniform == "error" else max(tol, _TS_MISMATCH)
         if ts is not None and med is not None and abs(med - ts) > limit * ts:
+            step, given = format_ts_pair(med, ts)
             raise self.err(
-                f"time stamps step by {med:.6g} s (median) but the sample time is {ts:.6g} s",
+                f"time stamps step by {step} s (median) but the sample time is {given} s",
                 hint="fix --ts, or leave it out to take the step of the time column",
             )
         self.nominal = ts if ts is not None else med
@@ -230,9 +235,10 @@ class _Inspector:
             return
         if self.checks.nonuniform == "error":
             j = int(off[0])
+            step, nominal = format_ts_pair(d[j], nom)
             raise self.err(
-                f"non-uniform time step at row {base + j}: {d[j]:.6g} s ({tt[j + 1]:.10g} after "
-                f"{tt[j]:.10g}), nominal {nom:.6g} s (tolerance {tol:g} relative)",
+                f"non-uniform time step at row {base + j}: {step} s ({tt[j + 1]:.10g} after "
+                f"{tt[j]:.10g}), nominal {nominal} s (tolerance {tol:g} relative)",
                 hint="set checks nonuniform: resample, or raise time_tolerance",
             )
         self.nonuniform += len(off)
@@ -266,11 +272,19 @@ class _Inspector:
             self._settle()
         if self.n < 2 or self.nominal is None:
             raise self.err(f"has only {self.n} sample; at least 2 are needed")
-        ts, t0, span = float(self.nominal), float(self.t_first), float(self.t_last - self.t_first)
+        ts, t0, span = self._sample_time(), float(self.t_first), float(self.t_last - self.t_first)
         report = QualityReport(self.n, ts, t0, span, self.n, ts, nonuniform_steps=self.nonuniform)
         for j, lab in enumerate(self.labels):
             report.channels[lab] = self._channel(j, lab, report)
         return report
+
+    def _sample_time(self) -> float:
+        """A given sample time; else the least-squares slope of all time stamps when every step
+        was uniform (rounded stamps average out, see :mod:`sysdiag.acquire.timebase`); else
+        the median step (gaps would bias the slope)."""
+        if self.ts_given is not None or self.nonuniform or self.timefit.ts is None:
+            return float(self.nominal)
+        return float(self.timefit.ts)
 
     def _channel(self, j: int, lab: str, report: QualityReport) -> ChannelStats:
         nf = int(self.fin[j])

@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from sysdiag.acquire.importers import Source
+from sysdiag.acquire.timebase import fit_sample_time
 from sysdiag.config.base import StrictModel
 from sysdiag.data import Channel
 from sysdiag.errors import ConfigError, InputDataError
@@ -157,7 +158,8 @@ def open_serial_source(
     Returns
     -------
     Source
-        In memory; ``ts`` is the median step of the received time stamps, ``meta`` holds
+        In memory; ``ts`` is fitted to the received time stamps
+        (:func:`sysdiag.acquire.timebase.fit_sample_time`), ``meta`` holds
         ``received_lines`` and ``skipped_lines``.
 
     Raises
@@ -190,7 +192,7 @@ def open_serial_source(
     if len(arr) < 2:
         raise reader.err(f"only {len(arr)} sample received; at least 2 are needed")
     t = arr[:, 0]
-    ts = float(np.median(np.diff(t)))
+    ts = fit_sample_time(t)
     meta = {
         "format": "serial",
         "port": cfg.port,

@@ -31,7 +31,10 @@ from sysdiag.cli.views.format import number
 @click.option("--max-lag", type=int, help="Largest correlation lag M (validate.max_lag).")
 @click.option("--horizon", type=int, help="k of the k-step prediction fit (validate.horizon).")
 @click.option(
-    "--min-fit", type=float, help="Least simulation fit in % on every validation dataset."
+    "--min-fit",
+    type=float,
+    help="Least simulation fit in % on every validation dataset (validate.min_fit_percent, "
+    "default -100; the fit must also reach the estimation fit less validate.fit_drop_max).",
 )
 @click.option(
     "--initial-state",
@@ -56,10 +59,13 @@ def validate(
     """Validate a model: residual tests, cross-validation fit, PSD, coherence, model checks.
 
     Whiteness (residual autocorrelation with its 95 % band and Ljung-Box) and independence
-    (residual-input cross-correlation) decide the verdict by default (validate.require);
-    --min-fit adds the simulation fit on every validation dataset. The artifact holds each
-    test's statistic, threshold and pass/fail, per dataset too, and the verdict. Exit 0 when the
-    verdict passes, 1 when it fails (after writing the artifact).
+    (residual-input cross-correlation) decide the verdict by default (validate.require), and
+    the model must simulate every validation dataset: a diverging simulation fails, and each
+    output's simulation fit must reach max(min_fit_percent, estimation fit - fit_drop_max)
+    (defaults -100 % and 20 points; the estimation fit is that of the estimation dataset when
+    given, else the one the model recorded; both null: fit only reported). The artifact holds
+    each test's statistic, threshold and pass/fail, per dataset too, the fit rule and the
+    verdict. Exit 0 when the verdict passes, 1 when it fails (after writing the artifact).
 
     \b
     Twin rotor: ARMAX model, estimation record recognised among the data:

@@ -15,7 +15,10 @@ D(z)`` (:meth:`sysdiag.model.types.Model.transfer`) is factored:
   integrator; ``z < 0`` has no continuous equivalent (flagged); ``z = 0`` is a pure delay
   (a pole at the origin, counted apart);
 * poles with ``|z| > 1`` are flagged unstable and ``|z| = 1`` (within ``MARGINAL_TOL``)
-  marginal; zeros with ``|z| > 1`` non-minimum phase;
+  marginal; a zero is non-minimum phase when ``|z| - 1`` exceeds three standard deviations
+  of its radius (delta method, with the parameter covariance), and on the unit circle (a
+  sampling or differentiating zero) when it lies within them
+  (:func:`sysdiag.model.zeros.classify_zeros`);
 * the delay is the number of leading zero Markov parameters (``nk`` plus exactly-zero leading
   ``B`` coefficients for polynomial models), also in seconds (``delay * ts``).
 
@@ -38,6 +41,7 @@ from sysdiag.modal.lsfd import lsfd_residues, mac
 from sysdiag.model.delta import delta_method
 from sysdiag.model.poles import frequency_damping, pole_modes
 from sysdiag.model.types import Model
+from sysdiag.model.zeros import OUTSIDE, UNIT_CIRCLE, classify_zeros
 
 __all__ = [
     "ChannelModal",
@@ -62,6 +66,11 @@ ORIGIN_TOL = 1e-12
 #: Numerator coefficients below ``ZERO_COEF_TOL * max|coef|`` count as zero (state-space
 #: models, whose transfer functions come from ``scipy.signal.ss2tf``).
 ZERO_COEF_TOL = 1e-12
+#: The flag of a zero by its location (:func:`sysdiag.model.zeros.classify_zeros`).
+ZERO_FLAGS = {
+    OUTSIDE: "non-minimum phase (|z| > 1)",
+    UNIT_CIRCLE: "on the unit circle (a sampling or differentiating zero)",
+}
 
 
 def _c(v: complex) -> list[float]:
@@ -87,7 +96,9 @@ class ChannelModal:
     poles_at_origin : int
         Poles at ``z = 0`` (pure delays of the transfer function in ``z``).
     zeros : list of dict
-        ``zero_z``, ``magnitude``, ``flags`` (finite zeros not at the origin).
+        ``zero_z``, ``magnitude``, ``magnitude_std`` (None without covariance),
+        ``location`` ("inside", "unit_circle", "outside"), ``flags`` (finite zeros not at
+        the origin).
     delay_samples : int
         Leading zero Markov parameters.
     delay_s : float
@@ -223,7 +234,8 @@ def _pair_poles(model: Model, i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def channel_modal(model: Model, i: int = 0, j: int = 0) -> ChannelModal:
-    """Modal content of the pair ``y_i / u_j`` (without uncertainty; see the module docstring).
+    """Modal content of the pair ``y_i / u_j`` (modes without their uncertainty, zeros judged
+    with theirs; see the module docstring).
 
     Parameters
     ----------
@@ -238,20 +250,17 @@ def channel_modal(model: Model, i: int = 0, j: int = 0) -> ChannelModal:
     """
     num, den = _pair_poles(model, i, j)
     ts = model.ts
-    trimmed, delay = _trimmed_num(num)  # transfer() puts the nk delay zeros in front of B
+    _, delay = _trimmed_num(num)  # transfer() puts the nk delay zeros in front of B
     pair = f"{model.outputs[i].name}/{model.inputs[j].name}"
     upper, real, origin = _split_roots(np.roots(den) if den.size > 1 else np.zeros(0))
     out = ChannelModal(pair=pair, delay_samples=int(delay), delay_s=float(delay * ts))
     out.poles_at_origin = origin
     out.modes = [_mode(num, den, p, ts) for p in upper]
     out.real_poles = [_real_pole(z, ts) for z in real]
-    zs = np.roots(trimmed) if trimmed.size > 1 else np.zeros(0)
-    zs = zs[np.abs(zs) > ORIGIN_TOL]
-    for z in zs[np.argsort(np.abs(zs))]:
-        flags = ["non-minimum phase (|z| > 1)"] if abs(z) > 1.0 + MARGINAL_TOL else []
-        if abs(abs(z) - 1.0) <= MARGINAL_TOL:
-            flags.append("on the unit circle")
-        out.zeros.append({"zero_z": _c(z), "magnitude": float(abs(z)), "flags": flags})
+    for zc in classify_zeros(model, i, j):
+        entry = zc.to_dict()
+        entry["flags"] = [ZERO_FLAGS[zc.location]] if zc.location in ZERO_FLAGS else []
+        out.zeros.append(entry)
     n_unst = sum(1 for m in out.modes if m["flags"] and m["flags"][0].startswith("unstable"))
     n_unst += sum(1 for p in out.real_poles if any(f.startswith("unstable") for f in p["flags"]))
     n_marg = sum(1 for m in out.modes if "marginal (|z| = 1)" in m["flags"])
@@ -267,6 +276,9 @@ def channel_modal(model: Model, i: int = 0, j: int = 0) -> ChannelModal:
     n_nmp = sum(1 for z in out.zeros if z["flags"] and z["flags"][0].startswith("non-minimum"))
     if n_nmp:
         out.flags.append(f"{n_nmp} non-minimum-phase zero(s) (|z| > 1)")
+    n_circle = sum(1 for z in out.zeros if z["location"] == UNIT_CIRCLE)
+    if n_circle:
+        out.flags.append(f"{n_circle} zero(s) {ZERO_FLAGS[UNIT_CIRCLE]}")
     return out
 
 

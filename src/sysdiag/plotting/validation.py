@@ -92,9 +92,17 @@ def output_figure(result, horizon: int):
         fit_s = result.fit["simulation_percent"][i]
         fit_p = result.fit["prediction_percent"][i]
         ax.plot(t, y[:, i], color=DATA_COLOR, lw=1.0, label="measured")
-        ax.plot(t, s["y_sim"][:, i], color=SIM_COLOR, lw=1.0, label=f"simulated ({_pct(fit_s)})")
+        # a diverging series would only squash the axes (and overflow them): named, not drawn
+        if result.fit.get("simulation_diverged", [False] * y.shape[1])[i]:
+            ax.plot([], [], color=SIM_COLOR, label="simulated (diverges)")
+        else:
+            sim_label = f"simulated ({_pct(fit_s)})"
+            ax.plot(t, s["y_sim"][:, i], color=SIM_COLOR, lw=1.0, label=sim_label)
         label = f"{horizon}-step predicted ({_pct(fit_p)})"
-        ax.plot(t, s["y_pred"][:, i], color=PRED_COLOR, lw=0.8, ls="--", label=label)
+        if getattr(result, "predictor_diverged", False):
+            ax.plot([], [], color=PRED_COLOR, ls="--", label=f"{horizon}-step predicted (diverges)")
+        else:
+            ax.plot(t, s["y_pred"][:, i], color=PRED_COLOR, lw=0.8, ls="--", label=label)
         unit = result.fit["output_units"][i]
         ax.set_ylabel(f"output {i + 1}" + (f" [{unit}]" if unit else ""))
         ax.legend(loc="best", fontsize=8)
@@ -171,7 +179,10 @@ def write_validation_plots(report, folder: str | os.PathLike) -> list[Path]:
 
     folder = Path(folder)
     horizon = report.tests["fit"].details.get("horizon", 1)
-    figures = [("residual_acf.png", acf_figure(report)), ("residual_ccf.png", ccf_figure(report))]
+    figures = []
+    if report.series["pooled"]["whiteness"]:  # empty when the predictor diverged
+        figures.append(("residual_acf.png", acf_figure(report)))
+        figures.append(("residual_ccf.png", ccf_figure(report)))
     for r in report.datasets:
         figures.append((f"output_{_safe(r.name)}.png", output_figure(r, horizon)))
         if any("_series" in v for v in r.psd.values()):

@@ -33,8 +33,18 @@ class ValidateConfig(StrictModel):
     max_lags_outside: Annotated[int, Field(ge=0)] | None = None
     """Lags allowed outside the band; None: what the confidence level expects by chance."""
     ljung_box_alpha: Annotated[float, Field(gt=0, lt=1)] = 0.01
-    min_fit_percent: float | None = None
-    """Least simulation fit on every validation dataset; when set, ``fit`` is required."""
+    min_fit_percent: float | None = -100.0
+    """Least simulation fit in % on every validation record, the floor of the fit rule. The
+    default -100 % (an error twice the output's spread, what a model of the wrong sign scores)
+    catches a model that does not simulate the data at all, even where no estimation fit is
+    known; a right model scores about 0 % or more however noisy the record (a correct ARX
+    model of a closed loop at low SNR: -0.5 to 2.5 %), so a floor of 0 would fail it. None:
+    no floor."""
+    fit_drop_max: Annotated[float, Field(ge=0)] | None = 20.0
+    """Largest drop in points of a validation record's simulation fit below the fit on the
+    estimation data (that record when given, else the fit the model recorded). None: no such
+    rule. The ``fit`` test is required while either rule is set; a simulation that diverges
+    (non-finite, or ``DIVERGENCE_RATIO`` times the record's RMS) fails it."""
     horizon: Annotated[int, Field(ge=1)] = 1
     """k of the k-step-ahead prediction fit."""
     initial_state: Literal["estimate", "zero", "discard"] = "estimate"

@@ -43,6 +43,7 @@ from scipy import signal
 
 from sysdiag.model.poles import pole_modes
 from sysdiag.model.types import Model
+from sysdiag.model.zeros import OUTSIDE, UNIT_CIRCLE, UNIT_CIRCLE_SIGMAS, classify_zeros
 
 SIGNIFICANT_ENERGY = 1e-3
 #: Channel pairs weighing less than this in their output are left out of the diagnosis.
@@ -58,7 +59,7 @@ ONE_DISTANCE = 0.15
 GRID_POINTS = 4000
 GRID_LOW = 1e-5
 HALF_POWER = 1.0 / math.sqrt(2.0)
-#: Largest pole radius counted as stable, and zero radius counted as minimum phase.
+#: Largest pole radius counted as stable (zeros: :mod:`sysdiag.model.zeros`).
 UNIT_RADIUS = 1.0
 
 
@@ -278,14 +279,47 @@ def stability(model: Model) -> dict:
 
 
 def minimum_phase(model: Model) -> dict:
-    """Zeros of every channel pair inside the unit circle (a note, not a failure, if not)."""
-    zeros = _all_zeros(model)
-    outside = zeros[np.abs(zeros) >= UNIT_RADIUS] if zeros.size else zeros
+    """No zero of any channel pair outside the unit circle beyond its uncertainty.
+
+    A zero is outside when ``|z| - 1`` exceeds ``UNIT_CIRCLE_SIGMAS`` standard deviations of
+    its radius (:func:`sysdiag.model.zeros.classify_zeros`); one within them is on the unit
+    circle (a sampling or differentiating zero), not a sign of non-minimum phase.
+
+    Returns
+    -------
+    dict
+        ``minimum_phase``, ``max_zero_radius``, ``zeros_outside`` and ``zeros_on_unit_circle``
+        (``[re, im]``), ``zeros`` (per pair: each zero's radius, its std and location),
+        ``sigmas``, and ``worst``: the zero closest to failing (largest ``(|z| - 1) /
+        allowance``) with its ``radius`` and ``limit`` (``1 + allowance``), or None.
+    """
+    per_pair, every = {}, []
+    for i in range(model.n_outputs):
+        for j in range(model.n_inputs):
+            zs = classify_zeros(model, i, j)
+            per_pair[f"{model.outputs[i].name}/{model.inputs[j].name}"] = [z.to_dict() for z in zs]
+            every.extend(zs)
+    outside = [z for z in every if z.location == OUTSIDE]
+    circle = [z for z in every if z.location == UNIT_CIRCLE]
+    top = max(every, key=lambda z: z.margin) if every else None
+    worst = (
+        None
+        if top is None
+        else {"radius": top.radius, "radius_std": top.radius_std, "limit": 1.0 + top.allowance}
+    )
     return {
-        "max_zero_radius": float(np.max(np.abs(zeros))) if zeros.size else 0.0,
-        "minimum_phase": bool(outside.size == 0),
-        "zeros_outside": [[float(z.real), float(z.imag)] for z in outside],
+        "max_zero_radius": max((z.radius for z in every), default=0.0),
+        "minimum_phase": not outside,
+        "zeros_outside": [_pair(z.zero) for z in outside],
+        "zeros_on_unit_circle": [_pair(z.zero) for z in circle],
+        "zeros": per_pair,
+        "sigmas": UNIT_CIRCLE_SIGMAS,
+        "worst": worst,
     }
+
+
+def _pair(z: complex) -> list[float]:
+    return [float(z.real), float(z.imag)]
 
 
 def parameter_significance(model: Model, ratio: float) -> dict:

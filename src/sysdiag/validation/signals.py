@@ -35,6 +35,9 @@ PEAK_RANGE_DB = 30.0
 INPUT_BAND_DB = 20.0
 #: Smallest number of samples the spectral checks need.
 MIN_SPECTRAL_SAMPLES = 32
+#: A simulation whose RMS about the record's mean exceeds this many times the record's own has
+#: diverged (an unstable model: its fit is meaningless, however large and negative).
+DIVERGENCE_RATIO = 1e3
 
 
 def fit_metrics(model: Model, data: IOData, cfg) -> dict:
@@ -44,25 +47,28 @@ def fit_metrics(model: Model, data: IOData, cfg) -> dict:
     -------
     dict
         ``horizon``, ``simulation_start``, ``prediction_start``, per output lists
-        ``simulation_percent``, ``prediction_percent``, ``rms_simulation``,
-        ``rms_prediction``, ``output_units``; and the (non-serialised) series ``y_sim`` and
+        ``simulation_diverged`` (see ``DIVERGENCE_RATIO``), ``simulation_percent``,
+        ``prediction_percent``, ``rms_simulation``, ``rms_prediction`` (None where not
+        finite), ``output_units``; and the (non-serialised) series ``y_sim`` and
         ``y_pred`` under ``"_series"``.
     """
     n = data.n_samples
-    y_sim = simulate(model, data, initial_state=cfg.initial_state)
-    s0 = evaluation_start(model, cfg.initial_state, cfg.discard_samples, n)
-    y_pred = predict(model, data, cfg.horizon, cfg.initial_state, cfg.discard_samples)
-    p0 = prediction_start(model, cfg.initial_state, cfg.discard_samples, n)
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"):  # an unstable model overflows: judged below, not warned
+        y_sim = simulate(model, data, initial_state=cfg.initial_state)
+        s0 = evaluation_start(model, cfg.initial_state, cfg.discard_samples, n)
+        y_pred = predict(model, data, cfg.horizon, cfg.initial_state, cfg.discard_samples)
+        p0 = prediction_start(model, cfg.initial_state, cfg.discard_samples, n)
         sim_fit = nrmse_fit(data.y[s0:], y_sim[s0:])
         pred_fit = nrmse_fit(data.y[p0:], y_pred[p0:])
         rms_sim = np.sqrt(np.mean((data.y[s0:] - y_sim[s0:]) ** 2, axis=0))
         rms_pred = np.sqrt(np.mean((data.y[p0:] - y_pred[p0:]) ** 2, axis=0))
+        diverged = _diverged(data.y[s0:], y_sim[s0:])
     return {
         "horizon": int(cfg.horizon),
         "initial_state": cfg.initial_state,
         "simulation_start": s0,
         "prediction_start": p0,
+        "simulation_diverged": diverged,
         "simulation_percent": [_finite(v) for v in sim_fit],
         "prediction_percent": [_finite(v) for v in pred_fit],
         "rms_simulation": [_finite(v) for v in rms_sim],
@@ -75,6 +81,17 @@ def fit_metrics(model: Model, data: IOData, cfg) -> dict:
 def _finite(v) -> float | None:
     v = float(v)
     return v if np.isfinite(v) else None
+
+
+def _diverged(y: np.ndarray, y_sim: np.ndarray) -> list[bool]:
+    """Per output: the simulation is not finite, or its RMS about the record's mean exceeds
+    ``DIVERGENCE_RATIO`` times the record's own."""
+    mean = np.mean(y, axis=0)
+    rms_y = np.sqrt(np.mean((y - mean) ** 2, axis=0))
+    rms_sim = np.sqrt(np.mean((y_sim - mean) ** 2, axis=0))
+    finite = np.all(np.isfinite(y_sim), axis=0) & np.isfinite(rms_sim)
+    grown = rms_sim > DIVERGENCE_RATIO * rms_y
+    return [bool(not f or g) for f, g in zip(finite, grown, strict=True)]
 
 
 def psd_comparison(y: np.ndarray, y_sim: np.ndarray, ts: float, cfg) -> dict:

@@ -23,15 +23,28 @@ Which data each test uses
 * ``fit``, ``psd`` -- the validation datasets (cross-validation, the paper's sections 5.4
   and 5.5); the estimation data, when given, are scored too but only reported. ``fit``'s
   statistic is the smallest free-run simulation fit over the validation datasets and outputs.
-* ``coherence`` -- the records of the residual tests: a check of the experiment (linearity,
-  SNR), which the paper makes on its broadband PRBS record; a Welch coherence of a transient
-  input (a 3211 that is over after a third of the record) says little. Every record's
-  coherence is reported under ``datasets``.
+  The model must simulate every validation record (:func:`~sysdiag.validation.verdict.
+  build_tests`): each output's fit at least ``max(min_fit_percent, fit_est - fit_drop_max)``
+  (defaults 0 % and 20 points), ``fit_est`` the simulation fit on the estimation record when
+  given, else the one the model recorded; a diverging simulation (non-finite, or a thousand
+  times the record's RMS) fails. A model that cannot reproduce new data -- a record the
+  plant answered nonlinearly (saturation), an unstable model -- thus fails however white its
+  residuals: on the twin rotor the 3211 and doublet records score 91 to 95 %, the PRBS
+  estimation record 92 %.
+* ``coherence`` -- every record, validation records included (linearity and SNR on new data
+  as well as on the experiment). On a transient input (a 3211 that is over after a third of
+  the record) the Welch coherence is low wherever the input has little power, so the test
+  informs unless required.
 * ``sampling``, ``stability``, ``minimum_phase``, ``parameter_significance`` -- the model.
 
+A record on which the model's predictor diverges (an unstable noise model, an unstable OE
+model) enters no residual test; when it is one of the records the residual tests use,
+whiteness and independence fail (residuals that cannot be computed are not white).
+
 The verdict is ``"pass"`` unless a required test fails: ``cfg.require`` (whiteness and
-independence by default), plus ``fit`` when ``cfg.min_fit_percent`` is set. The other tests
-inform: a non-minimum-phase model, suspected feedback or a poor sampling rate give notes.
+independence by default), plus ``fit`` while ``min_fit_percent`` or ``fit_drop_max`` is set
+(by default). The other tests inform: a non-minimum-phase model, suspected feedback or a poor
+sampling rate give notes.
 """
 
 from __future__ import annotations
@@ -58,6 +71,9 @@ from sysdiag.validation.verdict import TestResult, build_notes, build_tests
 
 __all__ = ["DatasetResult", "TestResult", "ValidationReport", "validate"]
 
+#: The PSD entry of an output whose simulation diverged (a failed match).
+DIVERGED_PSD = {"skipped": "the simulation diverges", "diverged": True}
+
 
 @dataclass
 class DatasetResult:
@@ -73,6 +89,7 @@ class DatasetResult:
     independence: dict
     psd: dict
     coherence: dict
+    predictor_diverged: bool = False
     series: dict = field(default_factory=dict, repr=False)
 
     def to_dict(self) -> dict:
@@ -84,6 +101,7 @@ class DatasetResult:
                 "n_samples": self.n_samples,
                 "residual_start": self.residual_start,
                 "in_residual_tests": self.in_residual_tests,
+                "predictor_diverged": self.predictor_diverged,
                 "fit": self.fit,
                 "whiteness": self.whiteness,
                 "independence": self.independence,
@@ -166,7 +184,7 @@ def validate(
     ------
     InputDataError
         No dataset, channels or sample time that do not match the model, records too short
-        for the residual tests, a predictor that diverges on the data.
+        for the residual tests.
     """
     cfg = cfg or ValidateConfig()
     records = datas if isinstance(datas, list | tuple) else [datas]
@@ -184,7 +202,8 @@ def validate(
     y_rms = _rms([d.y for _, _, d in entries])
     sampling = sampling_diagnosis(model, pair_weights(model, u_rms, y_rms))
     tests = build_tests(model, cfg, results, pooled, sampling)
-    required = set(cfg.require) | ({"fit"} if cfg.min_fit_percent is not None else set())
+    fit_rule = cfg.min_fit_percent is not None or cfg.fit_drop_max is not None
+    required = set(cfg.require) | ({"fit"} if fit_rule else set())
     for name, test in tests.items():
         test.required = name in required
     verdict = "fail" if any(t.required and not t.passed for t in tests.values()) else "pass"
@@ -227,13 +246,18 @@ def _evaluate(model: Model, entries, cfg: ValidateConfig, use: set[str]):
             for i, seg in enumerate(data_segs):
                 segs[i].append(seg)
         results.append(result)
+    pooled: dict = {"whiteness": {}, "independence": {}}
+    pooled["predictor_diverged"] = [
+        r.name for r in results if r.predictor_diverged and r.role in use
+    ]
     if not any(segs[i] for i in range(ny)):
+        if pooled["predictor_diverged"]:
+            return results, pooled  # nothing to pool: the residual tests fail
         raise InputDataError(
             f"validate: no record has the {max(MIN_SAMPLES, max_lag + 2)} residual samples the "
             f"residual tests need with max_lag = {max_lag}",
             hint="give longer records or a smaller validate.max_lag",
         )
-    pooled: dict = {"whiteness": {}, "independence": {}}
     outputs, inputs = entries[0][2].outputs, entries[0][2].inputs
     for i in range(ny):
         white = whiteness(segs[i], max_lag, cfg, n_noise)
@@ -259,15 +283,12 @@ def _assess_feedback(indep: dict, white: dict) -> dict:
 def _evaluate_one(model: Model, name: str, role: str, data: IOData, cfg, n_noise: int):
     """Residuals, per-record residual tests, fit, PSD and coherence of one record."""
     max_lag = cfg.max_lag
-    e = residuals(model, data, cfg.initial_state, cfg.discard_samples)
+    with np.errstate(all="ignore"):  # an unstable predictor overflows: a verdict, not a warning
+        e = residuals(model, data, cfg.initial_state, cfg.discard_samples)
     start = prediction_start(model, cfg.initial_state, cfg.discard_samples, data.n_samples)
-    if not np.all(np.isfinite(e[start:])):
-        raise InputDataError(
-            f"{name}: the model's predictor diverges on this record",
-            hint="the noise model (C, D or the Kalman predictor) must be stable",
-        )
+    diverged = not np.all(np.isfinite(e[start:]))
     white, indep, segs = {}, {}, []
-    if data.n_samples - start >= max(MIN_SAMPLES, max_lag + 2):
+    if not diverged and data.n_samples - start >= max(MIN_SAMPLES, max_lag + 2):
         for i, cout in enumerate(data.outputs):
             seg = Segment(e[start:, i], data.u[start:])
             segs.append(seg)
@@ -278,7 +299,9 @@ def _evaluate_one(model: Model, name: str, role: str, data: IOData, cfg, n_noise
     fit = fit_metrics(model, data, cfg)
     y_sim = fit["_series"]["y_sim"]
     psd = {
-        c.name: psd_comparison(data.y[:, i], y_sim[:, i], data.ts, cfg)
+        c.name: DIVERGED_PSD
+        if fit["simulation_diverged"][i]
+        else psd_comparison(data.y[:, i], y_sim[:, i], data.ts, cfg)
         for i, c in enumerate(data.outputs)
     }
     coherence = coherence_check(data, cfg.coherence_threshold)
@@ -288,6 +311,7 @@ def _evaluate_one(model: Model, name: str, role: str, data: IOData, cfg, n_noise
         n_samples=data.n_samples,
         residual_start=start,
         in_residual_tests=False,
+        predictor_diverged=diverged,
         fit=fit,
         whiteness=white,
         independence=indep,

@@ -8,6 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from sysdiag.validation.model_checks import (
     FAST_RATIO,
     SLOW_RATIO,
@@ -15,6 +17,12 @@ from sysdiag.validation.model_checks import (
     minimum_phase,
     parameter_significance,
     stability,
+)
+
+#: The fit rule as the artifact states it.
+FIT_RULE = (
+    "on every validation record and output: simulation fit >= max(min_fit_percent, "
+    "estimation fit - fit_drop_max); a diverging simulation fails"
 )
 
 
@@ -77,21 +85,11 @@ def build_tests(model, cfg, results, pooled, sampling) -> dict[str, TestResult]:
         Keyed by test name (``required`` not yet set).
     """
     tests: dict[str, TestResult] = {}
-    white = pooled["whiteness"]
-    tests["whiteness"] = _residual_test(white, "ljung_box", "ljung_box_threshold", per_output=white)
-    indep = pooled["independence"]
-    suspected = any(v["feedback"]["suspected"] for v in indep.values())
-    tests["independence"] = _residual_test(
-        indep, "statistic", "threshold", feedback_suspected=suspected, per_pair=indep
-    )
-    fb_name, fb = min(indep.items(), key=lambda kv: kv[1]["feedback"]["p_value"])
-    tests["feedback"] = TestResult(
-        fb["feedback"]["statistic"],
-        fb["feedback"]["threshold"],
-        not tests["independence"].details["feedback_suspected"],
-        details={"channel": fb_name, **fb["feedback"]},
-    )
-    tests["fit"] = _fit_test(cfg, results)
+    if pooled.get("predictor_diverged"):
+        tests.update(_diverged_residual_tests(pooled))
+    else:
+        tests.update(_residual_tests(pooled))
+    tests["fit"] = _fit_test(cfg, results, model)
     tests["psd"] = _psd_test(results)
     tests["coherence"] = _coherence_test(cfg, results)
     tests["sampling"] = TestResult(
@@ -104,13 +102,50 @@ def build_tests(model, cfg, results, pooled, sampling) -> dict[str, TestResult]:
     stable = stab["stable"] and stab["predictor_stable"]
     tests["stability"] = TestResult(stab["max_pole_radius"], UNIT_RADIUS, stable, details=stab)
     mp = minimum_phase(model)
+    worst = mp["worst"] or {"radius": 0.0, "limit": UNIT_RADIUS}
     tests["minimum_phase"] = TestResult(
-        mp["max_zero_radius"], UNIT_RADIUS, mp["minimum_phase"], details=mp
+        worst["radius"], worst["limit"], mp["minimum_phase"], details=mp
     )
     sig = parameter_significance(model, cfg.significance_ratio)
     n_bad = len(sig["insignificant"]) if sig["available"] else None
     tests["parameter_significance"] = TestResult(n_bad, 0, not n_bad, details=sig)
     return tests
+
+
+def _residual_tests(pooled: dict) -> dict[str, TestResult]:
+    tests = {}
+    white = pooled["whiteness"]
+    tests["whiteness"] = _residual_test(white, "ljung_box", "ljung_box_threshold", per_output=white)
+    indep = pooled["independence"]
+    suspected = any(v["feedback"]["suspected"] for v in indep.values())
+    tests["independence"] = _residual_test(
+        indep, "statistic", "threshold", feedback_suspected=suspected, per_pair=indep
+    )
+    fb_name, fb = min(indep.items(), key=lambda kv: kv[1]["feedback"]["p_value"])
+    tests["feedback"] = TestResult(
+        fb["feedback"]["statistic"],
+        fb["feedback"]["threshold"],
+        not suspected,
+        details={"channel": fb_name, **fb["feedback"]},
+    )
+    return tests
+
+
+def _diverged_residual_tests(pooled: dict) -> dict[str, TestResult]:
+    """The predictor diverges on a record of the residual tests: its residuals cannot be
+    judged white or independent, and feedback is not assessed."""
+    names = pooled["predictor_diverged"]
+    reason = {
+        "predictor_diverged": names,
+        "reason": "the predictor diverges on " + ", ".join(names),
+    }
+    return {
+        "whiteness": TestResult(None, None, False, details=dict(reason)),
+        "independence": TestResult(
+            None, None, False, details={**reason, "feedback_suspected": False}
+        ),
+        "feedback": TestResult(None, None, True, details={**reason, "assessed": False}),
+    }
 
 
 def _scalar_items(d: dict) -> dict:
@@ -122,22 +157,69 @@ def _validation(results):
     return [r for r in results if r.role == "validation"]
 
 
-def _fit_test(cfg, results) -> TestResult:
-    per = {r.name: r.fit["simulation_percent"] for r in _validation(results)}
-    values = [v for vs in per.values() for v in vs]
-    worst = None if any(v is None for v in values) else min(values)
-    thr = cfg.min_fit_percent
-    passed = True if thr is None else (worst is not None and worst >= thr)
-    pred = {r.name: r.fit["prediction_percent"] for r in _validation(results)}
+def _reference_fit(results, model) -> tuple[list | None, str | None]:
+    """The simulation fit per output on the estimation data: that record's when given (scored
+    as the validation records are), else the one the model recorded at estimation."""
+    for r in results:
+        if r.role == "estimation" and not any(r.fit["simulation_diverged"]):
+            return list(r.fit["simulation_percent"]), "estimation record"
+    recorded = (getattr(model, "fit", None) or {}).get("fit_percent_simulation")
+    if isinstance(recorded, list | tuple) and len(recorded) == model.n_outputs:
+        return [float(v) if v is not None else None for v in recorded], "model"
+    return None, None
+
+
+def _fit_limits(cfg, reference: list | None, n_outputs: int) -> list[float | None]:
+    """Per output: ``max(min_fit_percent, reference - fit_drop_max)`` of the rules set."""
+    limits = []
+    for i in range(n_outputs):
+        parts = [] if cfg.min_fit_percent is None else [float(cfg.min_fit_percent)]
+        ref = reference[i] if reference is not None else None
+        if cfg.fit_drop_max is not None and ref is not None:
+            parts.append(ref - float(cfg.fit_drop_max))
+        limits.append(max(parts) if parts else None)
+    return limits
+
+
+def _fit_test(cfg, results, model) -> TestResult:
+    """The model simulates every validation record: each output's fit is at least its limit
+    (:func:`_fit_limits`) and no simulation diverges. The statistic is the smallest fit (None
+    when a simulation diverges), the threshold the limit of the output closest to failing."""
+    vals = _validation(results)
+    reference, source = _reference_fit(results, model)
+    limits = _fit_limits(cfg, reference, model.n_outputs)
+    per = {r.name: r.fit["simulation_percent"] for r in vals}
+    diverged = [r.name for r in vals if any(r.fit["simulation_diverged"])]
+    margins = [
+        (v - lim if lim is not None else np.inf, v, lim)
+        for r in vals
+        for v, lim, div in zip(
+            r.fit["simulation_percent"], limits, r.fit["simulation_diverged"], strict=True
+        )
+        if v is not None and not div
+    ]
+    rule_set = any(lim is not None for lim in limits)
+    worst = min(margins, key=lambda m: m[0]) if margins else None
+    passed = not diverged and (not rule_set or (worst is not None and worst[0] >= 0))
+    statistic = None if diverged or worst is None else min(m[1] for m in margins)
+    threshold = worst[2] if worst is not None else next((x for x in limits if x is not None), None)
+    pred = {r.name: r.fit["prediction_percent"] for r in vals}
     return TestResult(
-        worst,
-        thr,
+        statistic,
+        threshold,
         passed,
         details={
+            "rule": FIT_RULE,
+            "min_fit_percent": cfg.min_fit_percent,
+            "fit_drop_max": cfg.fit_drop_max,
+            "reference_percent": reference,
+            "reference_source": source,
+            "limit_percent": limits,
+            "diverged": diverged,
             "simulation_percent": per,
             "prediction_percent": pred,
             "horizon": cfg.horizon,
-            "rms_simulation": {r.name: r.fit["rms_simulation"] for r in _validation(results)},
+            "rms_simulation": {r.name: r.fit["rms_simulation"] for r in vals},
         },
     )
 
@@ -146,6 +228,8 @@ def _psd_test(results) -> TestResult:
     fractions, unmatched = [], {}
     for r in _validation(results):
         for out, p in r.psd.items():
+            if p.get("diverged"):
+                fractions.append(0.0)
             if "skipped" in p:
                 continue
             fractions.append(p["match_fraction"])
@@ -158,16 +242,23 @@ def _psd_test(results) -> TestResult:
 
 
 def _coherence_test(cfg, results) -> TestResult:
-    mins, below = [], {}
-    for r in [r for r in results if r.in_residual_tests]:
+    """The smallest in-band coherence over every record, validation records included."""
+    mins, below, per = [], {}, {}
+    for r in results:
         for pair, c in r.coherence.get("pairs", {}).items():
             if c["min_in_band"] is not None:
                 mins.append(c["min_in_band"])
+                per[f"{r.name}:{pair}"] = c["min_in_band"]
             if c["below_in_band_hz"]:
                 below[f"{r.name}:{pair}"] = c["below_in_band_hz"]
     stat = min(mins) if mins else None
     thr = cfg.coherence_threshold
-    return TestResult(stat, thr, stat is None or stat >= thr, details={"below_threshold_hz": below})
+    return TestResult(
+        stat,
+        thr,
+        stat is None or stat >= thr,
+        details={"min_in_band": per, "below_threshold_hz": below},
+    )
 
 
 def build_notes(tests: dict[str, TestResult], sampling: dict) -> list[str]:
@@ -181,8 +272,31 @@ def build_notes(tests: dict[str, TestResult], sampling: dict) -> list[str]:
             f"{fb['lags_outside']} outside the band, p = {fb['p_value']:.3g}); the input "
             "depends on past outputs, as in closed-loop data"
         )
+    fit = tests["fit"]
+    if fit.details.get("diverged"):
+        notes.append(
+            "the simulation diverges on " + ", ".join(fit.details["diverged"]) + " (an unstable "
+            "model cannot reproduce the data)"
+        )
+    elif not fit.passed and fit.statistic is not None:
+        notes.append(
+            f"the model does not simulate the validation data: fit {fit.statistic:.1f} % "
+            f"against the limit {fit.threshold:.1f} % ({fit.details['rule']})"
+        )
+    if tests["whiteness"].details.get("predictor_diverged"):
+        notes.append(tests["whiteness"].details["reason"] + ": the residual tests fail")
+    mp = tests["minimum_phase"].details
     if not tests["minimum_phase"].passed:
-        notes.append("non-minimum phase: zeros outside the unit circle (a note, not a failure)")
+        notes.append(
+            f"non-minimum phase: zeros outside the unit circle beyond {mp['sigmas']:g} standard "
+            "deviations of their radius (a note, not a failure)"
+        )
+    if mp["zeros_on_unit_circle"]:
+        radii = ", ".join(f"{abs(complex(*z)):.4g}" for z in mp["zeros_on_unit_circle"])
+        notes.append(
+            f"zeros on the unit circle (a sampling or differentiating zero) within "
+            f"{mp['sigmas']:g} standard deviations: |z| = {radii}"
+        )
     if not tests["stability"].passed:
         notes.append("the model (or its predictor) is unstable: poles on or outside |z| = 1")
     if sampling.get("diagnosis") in ("too_fast", "too_slow"):
