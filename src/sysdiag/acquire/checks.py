@@ -36,6 +36,26 @@ _BASELINE = 0.05  # a flat level this close to the mean (fraction of the range) 
 _TS_MISMATCH = 0.02  # relative difference of median step and given ts tolerated when resampling
 
 
+#: Below this many samples an import warns (:func:`short_record_note`): too few for most of
+#: what the other commands do with a record.
+SHORT_RECORD_SAMPLES = 500
+
+
+def short_record_note(n: int) -> str:
+    """The warning for a record of ``n`` samples: what each command needs at least.
+
+    identify: more samples than parameters, and for a trustworthy estimate about ten per
+    parameter (ARX(2,2,1): 4 parameters, so ~40; the nozzle's OE ~50); bode's H1: two Welch
+    segments of the segment length (256 by default: 512); validate: the residual tests' lags
+    (25) and a transient to discard, about 200; diagnose: a record the baseline structure can
+    be refitted on, about 200.
+    """
+    return (
+        f"only {n} samples: identify needs about 10 per model parameter, bode --data at least "
+        "2 segments (512 samples at the default length), validate and diagnose about 200"
+    )
+
+
 class ChecksConfig(StrictModel):
     """What to do about problems found in a recording (``acquire.checks``)."""
 
@@ -276,6 +296,8 @@ class _Inspector:
         report = QualityReport(self.n, ts, t0, span, self.n, ts, nonuniform_steps=self.nonuniform)
         for j, lab in enumerate(self.labels):
             report.channels[lab] = self._channel(j, lab, report)
+        if self.n < SHORT_RECORD_SAMPLES:
+            report.warnings.append(short_record_note(self.n))
         return report
 
     def _sample_time(self) -> float:

@@ -104,6 +104,7 @@ def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_va
     cfg = load_config(config_path, [*first, *overrides, *rest])
     with out.progress("acquire", None) as bar:
         result = run_acquire(cfg, out_path, experiment, config_path, progress=bar.update)
+    out.warn_all((result.summary.get("quality") or {}).get("warnings", []))
     out.result(result.to_dict(), lambda: [_summary_table(result)])
 
 
@@ -206,7 +207,7 @@ def _summary_table(result):
         table.add_column("rms", justify="right")
         for name, st in (quality.get("channels") or {}).items():
             table.add_row(name, *(number(st.get(key)) for key in ("min", "max", "rms")))
-        notes = [*quality.get("warnings", []), *quality.get("repairs", [])]
+        notes = quality.get("repairs", [])
         if notes:
             table.caption = "; ".join(str(n) for n in notes)
     return table
