@@ -264,7 +264,7 @@ class DatasetReader:
                 attrs = dict(f.attrs)
                 self._check(_json_attr(attrs, "envelope", self.path))
                 channels = _json_attr(attrs, "channels", self.path)
-                self.meta = _json_attr(attrs, "meta", self.path)
+                self.meta = _json_object(_json_attr(attrs, "meta", self.path), "meta", self.path)
                 self.ts = float(attrs["ts"])
                 self.t0 = float(attrs.get("t0", 0.0))
                 for name in ("time", "u", "y"):
@@ -313,7 +313,8 @@ class DatasetReader:
         self._check(envelope)
         channels = _json_text(header.get("channels"), "channels", self.path)
         trailing = _trailing_meta_line(self.path)
-        self.meta = _json_text(trailing or header.get("meta", "{}"), "meta", self.path)
+        meta = _json_text(trailing or header.get("meta", "{}"), "meta", self.path)
+        self.meta = _json_object(meta, "meta", self.path)
         try:
             self.ts = float(header["ts"])
         except (KeyError, ValueError) as exc:
@@ -405,25 +406,30 @@ class DatasetReader:
             )
         row = 0
         try:
-            reader = pd.read_csv(
+            with pd.read_csv(
                 self.path, comment="#", chunksize=chunk_samples, dtype=float, engine="c"
-            )
-            for block in reader:
-                arr = block.to_numpy(dtype=float)
-                if arr.shape[1] != 1 + nu + ny:
-                    raise InputDataError(
-                        f"{self.path}: rows after data row {row} have "
-                        f"{arr.shape[1]} columns, expected {1 + nu + ny}"
-                    )
-                row += arr.shape[0]
-                yield arr[:, 0], arr[:, 1 : 1 + nu], arr[:, 1 + nu : 1 + nu + ny]
+            ) as reader:
+                for block in reader:
+                    arr = block.to_numpy(dtype=float)
+                    if arr.shape[1] != 1 + nu + ny:
+                        raise InputDataError(
+                            f"{self.path}: rows after data row {row} have "
+                            f"{arr.shape[1]} columns, expected {1 + nu + ny}"
+                        )
+                    row += arr.shape[0]
+                    yield arr[:, 0], arr[:, 1 : 1 + nu], arr[:, 1 + nu : 1 + nu + ny]
+        except UnicodeDecodeError as exc:
+            raise InputDataError(
+                f"{self.path}: not UTF-8 text after data row {row} ({_short(exc)})"
+            ) from exc
         except ValueError as exc:
-            raise InputDataError(self._non_numeric(row, expected) or f"{self.path}: {exc}") from exc
+            message = self._non_numeric(row, expected) or f"{self.path}: {_short(exc)}"
+            raise InputDataError(message) from exc
 
     def _non_numeric(self, row: int, columns: list[str]) -> str | None:
         """The first non-numeric cell at or after data row ``row`` (0-based), as a message."""
         seen = 0
-        with open(self.path, encoding="utf-8") as fh:
+        with open(self.path, encoding="utf-8", errors="replace") as fh:
             for line in fh:
                 if line.startswith("#") or not line.strip():
                     continue
@@ -496,6 +502,12 @@ def _json_attr(attrs: dict, key: str, path) -> object:
     if isinstance(value, bytes):
         value = value.decode("utf-8", "replace")
     return _json_text(str(value), key, path)
+
+
+def _json_object(value: object, key: str, path) -> dict:
+    if not isinstance(value, dict):
+        raise InputDataError(f"{path}: header '{key}' must be a JSON object, not {value!r:.40}")
+    return value
 
 
 def _json_text(text: str | None, key: str, path) -> object:

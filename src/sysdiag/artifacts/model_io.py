@@ -62,11 +62,23 @@ def read_model(path: str | os.PathLike) -> tuple[Model, dict]:
     InputDataError
         One line naming the file and the field at fault.
     """
+    import numpy as np
+
     payload = read_artifact_json(path, "model")
     _check_fields(payload, path)
     model = Model.from_dict(payload, source=str(path))
-    _check_consistent(payload, model, path)
+    try:
+        _check_consistent(payload, model, path)
+        model.to_dict()  # blocks whose shapes disagree fail here, not in a later command
+    except (ValueError, TypeError, IndexError, KeyError, np.linalg.LinAlgError) as exc:
+        raise InputDataError(
+            f"{path}: malformed model ({type(exc).__name__}: {_short(exc)})"
+        ) from exc
     return model, payload["envelope"]
+
+
+def _short(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:160]
 
 
 #: Public fields of a model artifact and the JSON types they must have.
@@ -79,6 +91,20 @@ MODEL_FIELDS = {
     "orders": ((list, dict), "a list (polynomial) or an object (state space)"),
 }
 REWRITE_HINT = "rewrite the model with `sysdiag identify`"
+#: Fields a model may leave out, and the JSON types they must have when present.
+OPTIONAL_FIELDS = {
+    "fit": (dict, "an object"),
+    "preprocessing": (dict, "an object"),
+    "info": (dict, "an object"),
+    "noise_variance": ((list, int, float), "a number or a list of numbers"),
+    "covariance": ((list, type(None)), "a matrix (list of rows) or null"),
+    "polynomial": (list, "a list of blocks, one per output"),
+    "state_space": (dict, "an object with A, B, C, D"),
+}
+#: A covariance must be symmetric to this relative tolerance (it is written rounded).
+COVARIANCE_SYMMETRY_RTOL = 1e-9
+#: Entries above this cannot be a parameter covariance (their products overflow).
+COVARIANCE_MAX = 1e150
 #: Relative agreement of ``parameters.values`` with the blocks (both are written rounded alike).
 PARAMETER_RTOL = 1e-9
 
@@ -94,6 +120,10 @@ def _check_fields(payload: dict, path) -> None:
             raise InputDataError(
                 f"{path}: field '{key}' must be {what}, not {type(value).__name__}"
             )
+    for key, (types, what) in OPTIONAL_FIELDS.items():
+        if key in payload and (not isinstance(payload[key], types) or payload[key] is True):
+            kind = type(payload[key]).__name__
+            raise InputDataError(f"{path}: field '{key}' must be {what}, not {kind}")
     if not payload["ts"] > 0:
         raise InputDataError(f"{path}: field 'ts' must be positive, not {payload['ts']}")
     if ("polynomial" in payload) == ("state_space" in payload):
@@ -105,9 +135,39 @@ def _check_fields(payload: dict, path) -> None:
         raise InputDataError(f"{path}: field 'parameters.values' must be a list of numbers")
 
 
+def _check_blocks(model: Model, path) -> None:
+    """Every coefficient finite; A, C, D and each F monic polynomials (leading 1)."""
+    import numpy as np
+
+    def bad(where: str, what: str):
+        return InputDataError(f"{path}: field '{where}' must be {what}", hint=REWRITE_HINT)
+
+    if model.poly is not None:
+        for i, b in enumerate(model.poly):
+            monic = [("A", b.A), ("C", b.C), ("D", b.D)]
+            monic += [(f"F[{j}]", f) for j, f in enumerate(b.F)]
+            for name, arr in monic:
+                if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)) or arr[0] != 1:
+                    raise bad(f"polynomial[{i}].{name}", "a list of finite numbers starting with 1")
+            for j, arr in enumerate(b.B):
+                if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                    raise bad(f"polynomial[{i}].B[{j}]", "a list of finite numbers")
+    else:
+        for name in ("A", "B", "C", "D"):
+            if not np.all(np.isfinite(getattr(model.ss, name))):
+                raise bad(f"state_space.{name}", "a matrix of finite numbers")
+    nv = np.asarray(model.noise_variance, dtype=float)
+    ny = model.n_outputs
+    if nv.size not in (ny, ny * ny):
+        raise bad("noise_variance", f"one variance per output ({ny}) or a {ny} x {ny} covariance")
+    if not np.all(np.isfinite(nv)) or np.any(np.diagonal(np.atleast_2d(nv)) < 0):
+        raise bad("noise_variance", "finite and not negative")
+
+
 def _check_consistent(payload: dict, model: Model, path) -> None:
     import numpy as np
 
+    _check_blocks(model, path)
     theta = model.parameter_vector()
     values = np.asarray(payload["parameters"]["values"], dtype=float)
     if values.shape != theta.shape or not np.allclose(values, theta, rtol=PARAMETER_RTOL, atol=0):
@@ -127,6 +187,18 @@ def _check_consistent(payload: dict, model: Model, path) -> None:
             raise InputDataError(
                 f"{path}: field 'covariance' must be a square {n} x {n} matrix, "
                 f"not of shape {c.shape}"
+            )
+        scale = float(np.max(np.abs(c))) if c.size else 0.0
+        if (
+            not np.all(np.isfinite(c))
+            or np.any(np.diagonal(c) < 0)
+            or np.max(np.abs(c - c.T), initial=0.0) > COVARIANCE_SYMMETRY_RTOL * scale
+            or scale > COVARIANCE_MAX
+        ):
+            raise InputDataError(
+                f"{path}: field 'covariance' must be symmetric with a non-negative diagonal and "
+                "finite entries",
+                hint=REWRITE_HINT,
             )
 
 

@@ -232,7 +232,8 @@ def _delta_std(blocks, cov, zinv, response) -> tuple[np.ndarray, np.ndarray]:
             c_ri = np.einsum("nk,kl,nl->n", jr, p, ji)
             re, im = g.real, g.imag
             mag2 = re**2 + im**2
-            with np.errstate(divide="ignore", invalid="ignore"):
+            # an enormous covariance overflows to inf: an infinitely wide band, not a warning
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 var_mag = (re**2 * c_rr + 2 * re * im * c_ri + im**2 * c_ii) / mag2
                 var_phase = (im**2 * c_rr - 2 * re * im * c_ri + re**2 * c_ii) / mag2**2
             std_mag[:, i, j] = np.sqrt(np.clip(var_mag, 0.0, None))
