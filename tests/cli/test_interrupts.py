@@ -79,3 +79,21 @@ def test_identify_stopped_leaves_only_its_input(tmp_path, long_record, sig):
     r = _stop_at(cmd, tmp_path, sig, moment)
     assert r.returncode == EXIT_CODES[sig], r.stderr
     assert sorted(os.listdir(tmp_path)) == ["data.h5"]
+
+
+#: The large case: 5 million samples (ts 2 ms), signals at 10 moments over the write.
+LARGE_SECONDS = 10_000
+LARGE_MOMENTS = 10
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_large_acquire_stopped_at_ten_moments(tmp_path, sig):
+    cmd = _command(
+        "acquire", "-c", CONFIG, "-e", "estimation", "--set", f"acquire.duration={LARGE_SECONDS}",
+        "-o", "large.h5", "-q",
+    )  # fmt: skip
+    for moment in np.random.default_rng(100 + int(sig)).uniform(1.0, 12.0, size=LARGE_MOMENTS):
+        r = _stop_at(cmd, tmp_path, sig, float(moment))
+        assert r.returncode == EXIT_CODES[sig], r.stderr
+        assert os.listdir(tmp_path) == [], f"left behind at {moment:.2f} s"

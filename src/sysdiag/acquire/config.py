@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, PrivateAttr, field_validator
 
 from sysdiag.acquire.checks import ChecksConfig
 from sysdiag.acquire.importers import ImportConfig
@@ -57,10 +57,15 @@ class AcquireConfig(StrictModel):
     model_config = {**StrictModel.model_config, "populate_by_name": True}
 
     _wrap = field_validator("excitation", mode="before")(_as_list)
+    _applied_experiment: str | None = PrivateAttr(default=None)
 
     def for_experiment(self, name: str | None) -> AcquireConfig:
-        """This section with the named experiment's fields laid over it."""
-        if name is None:
+        """This section with the named experiment's fields laid over it.
+
+        A config loaded with the experiment (:func:`sysdiag.config.loader.load_config`) has it
+        laid over already, under the ``--set`` overrides and flags, and is returned as it is.
+        """
+        if name is None or name == self._applied_experiment:
             return self
         if name not in self.experiments:
             known = ", ".join(sorted(self.experiments)) or "none defined"

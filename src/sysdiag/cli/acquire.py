@@ -101,7 +101,7 @@ def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_va
     # --signal replaces the excitation section, so it goes first and --set can refine it.
     first = [f for f in flags if f.startswith(("acquire.source=", "acquire.excitation="))]
     rest = [f for f in flags if f not in first]
-    cfg = load_config(config_path, [*first, *overrides, *rest])
+    cfg = load_config(config_path, [*first, *overrides, *rest], experiment=experiment)
     with out.progress("acquire", None) as bar:
         result = run_acquire(cfg, out_path, experiment, config_path, progress=bar.update)
     out.warn_all((result.summary.get("quality") or {}).get("warnings", []))

@@ -13,7 +13,7 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from sysdiag.config.messages import describe_validation_error
+from sysdiag.config.messages import describe_validation_error, did_you_mean
 from sysdiag.config.schema import SysdiagConfig
 from sysdiag.errors import ConfigError
 
@@ -81,17 +81,28 @@ def set_dotted(raw: dict, dotted: str, value: Any) -> None:
         node = nxt
 
 
+#: The fields of an ``acquire.experiments`` entry that replace the section's.
+EXPERIMENT_FIELDS = ("excitation", "duration", "seed", "noise", "faults")
+
+
 def load_config(
-    path: str | os.PathLike | None = None, overrides: list[str] | None = None
+    path: str | os.PathLike | None = None,
+    overrides: list[str] | None = None,
+    experiment: str | None = None,
 ) -> SysdiagConfig:
     """Load, override and validate a config.
+
+    Precedence: schema defaults < the YAML file < the named experiment's fields < ``overrides``
+    (``--set``, then the command's flags).
 
     Parameters
     ----------
     path : path-like, optional
         YAML file; None starts from the defaults.
     overrides : list of str, optional
-        ``section.key=value`` items, applied after the file.
+        ``section.key=value`` items, applied after the file and the experiment.
+    experiment : str, optional
+        An entry of ``acquire.experiments`` to lay over the ``acquire`` section first.
 
     Returns
     -------
@@ -103,8 +114,32 @@ def load_config(
         One line naming the file, the dotted key and what is wrong.
     """
     raw = read_yaml(path) if path is not None else {}
+    source = str(path) if path is not None else "config"
+    if experiment is not None:
+        _lay_experiment_over(raw, experiment, source)
     raw = apply_overrides(raw, overrides)
-    return validate_config(raw, source=str(path) if path is not None else "config")
+    cfg = validate_config(raw, source=source)
+    if experiment is not None:
+        cfg.acquire._applied_experiment = experiment
+    return cfg
+
+
+def _lay_experiment_over(raw: dict, name: str, source: str) -> None:
+    acquire = raw.get("acquire") if isinstance(raw.get("acquire"), dict) else {}
+    experiments = acquire.get("experiments") if isinstance(acquire.get("experiments"), dict) else {}
+    if name not in experiments:
+        known = ", ".join(sorted(experiments)) or "none defined"
+        suggestion = did_you_mean(name, list(experiments))
+        raise ConfigError(
+            f"{source}: acquire.experiments: no experiment '{name}'"
+            + (f", {suggestion}" if suggestion else "")
+            + f" (known: {known})"
+        )
+    entry = experiments[name] if isinstance(experiments[name], dict) else {}
+    raw.setdefault("acquire", acquire)
+    for key in EXPERIMENT_FIELDS:
+        if key in entry:
+            acquire[key] = entry[key]
 
 
 def validate_config(raw: dict, source: str = "config") -> SysdiagConfig:
