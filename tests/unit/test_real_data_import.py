@@ -305,10 +305,13 @@ def test_zero_rest_level_of_an_impulse_is_not_a_rail():
 
 
 def test_flat_topped_impulses_are_still_clipping():
-    with pytest.raises(InputDataError, match="hits.npy: column 'force_N' looks clipped"):
-        check_and_repair(impulses(clip=60.0))
-    _, report = check_and_repair(impulses(clip=60.0), ChecksConfig(clipping="warn"))
+    # the hammer force is an input channel: clipped, it is reported (a warning by default) ...
+    _, report = check_and_repair(impulses(clip=60.0))
     assert report.channels["force_N"].clipped_fraction == pytest.approx(50 / 8000)
+    assert any("column 'force_N' looks clipped" in w for w in report.warnings)
+    # ... and refused when asked
+    with pytest.raises(InputDataError, match="hits.npy: column 'force_N' looks clipped"):
+        check_and_repair(impulses(clip=60.0), ChecksConfig(input_clipping="error"))
 
 
 # -- end to end through the command line ---------------------------------------------------------

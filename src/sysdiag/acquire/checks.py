@@ -61,6 +61,8 @@ class ChecksConfig(StrictModel):
 
     time_tolerance: float = Field(default=STEP_TOLERANCE, gt=0, allow_inf_nan=False)
     clipping: Literal["error", "warn", "ignore"] = "error"
+    #: Clipping of an input channel (a saturated command) is reported, not fatal, by default.
+    input_clipping: Literal["error", "warn", "ignore"] = "warn"
     clipping_run: int = Field(default=5, ge=2)
     constant: Literal["error", "warn", "ignore"] = "error"
     nan: Literal["error", "interpolate"] = "error"
@@ -102,6 +104,26 @@ class QualityReport:
                 if isinstance(v, float) and not np.isfinite(v):
                     stats[k] = None
         return out
+
+
+#: A channel with at most this many distinct values is a designed multilevel signal (PRBS,
+#: doublet, 3211, steps): its flat runs at the extremes are its levels, not a clipped sensor.
+MAX_DESIGNED_LEVELS = 8
+
+
+class _Levels:
+    """The distinct finite values of a channel, counted up to ``MAX_DESIGNED_LEVELS + 1``."""
+
+    def __init__(self):
+        self.values = np.zeros(0)
+        self.continuous = False
+
+    def feed(self, v: np.ndarray) -> None:
+        if self.continuous or not len(v):
+            return
+        u = np.unique(v[np.isfinite(v)])
+        self.values = np.union1d(self.values, u[: MAX_DESIGNED_LEVELS + 1])
+        self.continuous = self.values.size > MAX_DESIGNED_LEVELS
 
 
 class _Rails:
@@ -185,6 +207,8 @@ class _Inspector:
         self.s1, self.s2 = np.zeros(k), np.zeros(k)
         self.lo, self.hi = np.full(k, np.inf), np.full(k, -np.inf)
         self.rails = [_Rails(checks.clipping_run) for _ in range(k)]
+        self.levels = [_Levels() for _ in range(k)]
+        self.n_inputs = len(source.inputs)
 
     def err(self, message: str, hint: str | None = None) -> InputDataError:
         return InputDataError(f"{self.name}: {message}", hint)
@@ -284,6 +308,7 @@ class _Inspector:
         self.hi = np.maximum(self.hi, np.where(fin, x, -np.inf).max(axis=0))
         for j, rail in enumerate(self.rails):
             rail.feed(x[:, j])
+            self.levels[j].feed(x[:, j])
 
     def finish(self) -> QualityReport:
         if self.n == 0:
@@ -317,7 +342,8 @@ class _Inspector:
         mean, rms = float(self.s1[j] / nf), float(np.sqrt(self.s2[j] / nf))
         samples, runs, binary = rail.clipped(mean, nf)
         lo, hi = float(self.lo[j]), float(self.hi[j])
-        clipped = hi != lo and runs >= 2 and not binary
+        designed = not self.levels[j].continuous
+        clipped = hi != lo and runs >= 2 and not binary and not designed
         frac = samples / nf if clipped else 0.0
         stats = ChannelStats(lo, hi, mean, rms, int(self.nan[j]), frac)
         if hi == lo:
@@ -329,8 +355,12 @@ class _Inspector:
                 f"flat runs (>= {self.checks.clipping_run} samples) at its max {hi:.6g} "
                 f"or min {lo:.6g}"
             )
-            hint = "lower the excitation or the sensor range, or set checks clipping: warn"
-            self._policy(self.checks.clipping, msg, report, hint)
+            if j < self.n_inputs:
+                hint = "a saturated command: set checks input_clipping: error to refuse it"
+                self._policy(self.checks.input_clipping, msg, report, hint)
+            else:
+                hint = "lower the excitation or the sensor range, or set checks clipping: warn"
+                self._policy(self.checks.clipping, msg, report, hint)
         return stats
 
     def _policy(self, mode: str, msg: str, report: QualityReport, hint: str) -> None:
