@@ -73,7 +73,7 @@ def test_csv_without_time_column_uses_ts_and_indices(tmp_path):
     path = write_csv(tmp_path / "rec.csv", "force,accel", zip(u, y, strict=True))
     cfg = ImportConfig(path=str(path), inputs=[0], outputs=["1"], ts=TS, units={"force": "N"})
     src = open_source(cfg)
-    assert src.ts == TS and src.inputs[0] == Channel("force", "N", "other", "input")
+    assert src.ts == TS and src.inputs[0] == Channel("force", "N", "force", "input")
     assert_round_trip(src, t, u, y)
 
 

@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
+from sysdiag.acquire.units import QUANTITY_OF_UNIT, unit_from_name
 from sysdiag.config.base import StrictModel
 from sysdiag.data import QUANTITIES, Channel, column_name
 from sysdiag.errors import ConfigError, InputDataError, SysdiagError
@@ -358,9 +359,14 @@ def _channel(sel, label: str, role: str, cfg: ImportConfig, file_units: dict, ch
         if key in channels:
             return dataclasses.replace(channels[key], role=role)
     unit = cfg.units.get(label, cfg.units.get(str(sel), file_units.get(label, "")))
-    quantity = cfg.quantities.get(label, cfg.quantities.get(str(sel), "other"))
+    quantity = cfg.quantities.get(label, cfg.quantities.get(str(sel)))
     name = label
-    suffix = column_name("", unit)
-    if unit and name.endswith(suffix) and len(name) > len(suffix):
-        name = name[: -len(suffix)]
-    return Channel(name, unit, quantity, role)
+    from_name = unit_from_name(label)
+    if not unit and from_name is not None:
+        name, unit, named_quantity = from_name
+        quantity = quantity or named_quantity
+    else:
+        suffix = column_name("", unit)
+        if unit and name.endswith(suffix) and len(name) > len(suffix):
+            name = name[: -len(suffix)]
+    return Channel(name, unit, quantity or QUANTITY_OF_UNIT.get(unit, "other"), role)

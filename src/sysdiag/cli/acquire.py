@@ -29,15 +29,17 @@ from sysdiag.cli.views.format import number
     "--input",
     "input_cols",
     multiple=True,
-    metavar="NAME",
-    help="Input column/dataset/variable/channel of the imported file (repeatable).",
+    metavar="NAME[:QUANTITY[:UNIT]]",
+    help="Input column/dataset/variable/channel of the imported file (repeatable); a quantity "
+    "and unit may follow (force_V:force:N). Without them, a unit suffix of the name is read "
+    "(force_N, disp_m, accel_m_s2, u_V, pitch_rad: see sysdiag.acquire.units).",
 )
 @click.option(
     "--output",
     "output_cols",
     multiple=True,
-    metavar="NAME",
-    help="Output column/dataset/variable/channel of the imported file (repeatable).",
+    metavar="NAME[:QUANTITY[:UNIT]]",
+    help="Output column/dataset/variable/channel of the imported file (repeatable), as --input.",
 )
 @click.option("--time", "time_col", metavar="NAME", help="Time column of the imported file.")
 @click.option("--ts", type=float, help="Sample time in s (import, or the system's).")
@@ -108,6 +110,19 @@ def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_va
     out.result(result.to_dict(), lambda: [_summary_table(result)])
 
 
+def _channel_specs(specs) -> list[tuple[str, str | None, str | None]]:
+    """``NAME[:QUANTITY[:UNIT]]`` items as ``(name, quantity, unit)``."""
+    out = []
+    for spec in specs:
+        name, quantity, unit = (str(spec).split(":", 2) + [None, None])[:3]
+        if not name:
+            from sysdiag.errors import UsageError
+
+            raise UsageError(f"--input/--output {spec!r}: expected NAME[:QUANTITY[:UNIT]]")
+        out.append((name, quantity or None, unit or None))
+    return out
+
+
 def _flag_overrides(
     *,
     from_path,
@@ -139,11 +154,15 @@ def _flag_overrides(
         raise UsageError("--input/--output/--time/--format name columns of a file given by --from")
     flags: dict[str, object] = {}
     if from_path:
+        inputs, outputs = _channel_specs(input_cols), _channel_specs(output_cols)
+        specs = [*inputs, *outputs]
         flags |= {
             "acquire.source": "import",
             "acquire.import.path": from_path,
-            "acquire.import.inputs": list(input_cols) or None,
-            "acquire.import.outputs": list(output_cols) or None,
+            "acquire.import.inputs": [name for name, _, _ in inputs] or None,
+            "acquire.import.outputs": [name for name, _, _ in outputs] or None,
+            "acquire.import.quantities": {n: q for n, q, _ in specs if q} or None,
+            "acquire.import.units": {n: u for n, _, u in specs if u} or None,
             "acquire.import.time": time_col or None,
             "acquire.import.ts": ts,
             "acquire.import.format": file_format or None,
