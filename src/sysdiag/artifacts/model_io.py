@@ -158,7 +158,7 @@ def _check_blocks(model: Model, path) -> None:
                 raise bad(f"state_space.{name}", "a matrix of finite numbers")
     nv = np.asarray(model.noise_variance, dtype=float)
     ny = model.n_outputs
-    if nv.size not in (ny, ny * ny):
+    if nv.size not in (0, ny, ny * ny):  # empty: not known (a model written by hand)
         raise bad("noise_variance", f"one variance per output ({ny}) or a {ny} x {ny} covariance")
     if not np.all(np.isfinite(nv)) or np.any(np.diagonal(np.atleast_2d(nv)) < 0):
         raise bad("noise_variance", "finite and not negative")

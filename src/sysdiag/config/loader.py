@@ -115,9 +115,13 @@ def load_config(
     """
     raw = read_yaml(path) if path is not None else {}
     source = str(path) if path is not None else "config"
-    if experiment is not None:
-        _lay_experiment_over(raw, experiment, source)
     raw = apply_overrides(raw, overrides)
+    if experiment is not None:
+        # overrides may edit the experiment itself (acquire.experiments.NAME.faults=...): apply
+        # them, lay the experiment over the section, then apply them again so that the ones on
+        # the section's own keys win over the experiment
+        _lay_experiment_over(raw, experiment, source)
+        raw = apply_overrides(raw, overrides)
     cfg = validate_config(raw, source=source)
     if experiment is not None:
         cfg.acquire._applied_experiment = experiment

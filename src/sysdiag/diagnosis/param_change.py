@@ -57,7 +57,8 @@ def check_baseline(model: Model, source: str = "baseline") -> None:
             f"{source}: the baseline model has no parameter covariance",
             hint="re-identify it with sysdiag identify (which stores the covariance)",
         )
-    if not np.all(np.asarray(model.noise_variance) > 0):
+    nv = np.asarray(model.noise_variance, dtype=float)
+    if nv.size == 0 or not np.all(np.diagonal(np.atleast_2d(nv)) > 0):
         raise InputDataError(f"{source}: the baseline has no positive noise variance")
 
 
