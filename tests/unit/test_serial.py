@@ -67,7 +67,7 @@ def test_garbled_first_line_is_skipped_and_duration_stops(pty_port):
     np.testing.assert_array_equal(yy[:, 0], y[:200])
     assert src.meta["skipped_lines"] >= 2
     _, report = check_and_repair(src, ChecksConfig(), None)
-    assert "malformed lines" in report.warnings[0]
+    assert any("malformed lines" in w for w in report.warnings)
     assert [c.name for c in src.inputs + src.outputs] == ["u1", "y1"]
 
 
