@@ -8,7 +8,8 @@ Not a test: it prints one table and is run by hand::
 Scenarios (see :mod:`sysdiag.testing.diagnosis_scenarios`): the nozzle at 30 dB with 20 s records
 (healthy, stiffness -1 %, mass +1 %, damping +20 %, sensor gain -2 %, sensor bias 5 % of the
 output RMS), the online case (stiffness -2 % at t = 10 s of 30 s, online detector on) and the
-twin rotor (eq. 11) with 300-sample PRBS records (healthy, actuator gain -5 %). Each run has a
+twin rotor (eq. 11) with 300-sample PRBS records (healthy, actuator gain -5 %) and healthy 30 s
+3211 and doublet records (``--runs`` each; the baseline from a PRBS record). Each run has a
 new input and noise realisation and, unless ``--fixed-baseline``, a new baseline identified on
 its own healthy record. The targets column is the issue's "done when".
 
@@ -29,6 +30,7 @@ from sysdiag.diagnosis.config import DiagnoseConfig
 from sysdiag.diagnosis.param_change import physical
 from sysdiag.testing.diagnosis_scenarios import (
     NOZZLE_SCENARIOS,
+    TRMS_DESIGNED,
     baseline,
     run_online,
     run_scenario,
@@ -94,6 +96,10 @@ def main() -> None:
             r = run_scenario("trms", name, runs, cfg, args.seed, args.fixed_baseline)
             target = TARGETS["trms healthy" if name == "healthy" else "trms fault"]
             _row("trms", r, target, time.perf_counter() - t0)
+        for name in TRMS_DESIGNED:  # 3211 / doublet records, baseline from its own PRBS record
+            t0 = time.perf_counter()
+            r = run_scenario("trms", name, args.runs, cfg, args.seed, args.fixed_baseline)
+            _row("trms", r, TARGETS["trms healthy"], time.perf_counter() - t0)
     if "online" in parts:
         t0 = time.perf_counter()
         o = run_online(args.online_runs, seed=args.seed)

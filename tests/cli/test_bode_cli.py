@@ -29,6 +29,14 @@ SDOF = {"m": 2.0, "c": 5.0, "k": 6000.0}
 TS = 0.002
 NPERSEG = "1024"  # 0.49 Hz resolution, 18 segments: a random error well below 1 dB
 PAIR = "accel_m_s2/force_N"
+#: The true accelerance peak of the nozzle (continuous plant): at fn / sqrt(1 - 2 zeta^2), of
+#: level 1 / (2 zeta sqrt(1 - zeta^2) m): 8.722 Hz, 20.79 dB.
+TRUE_ZETA = SDOF["c"] / (2 * np.sqrt(SDOF["k"] * SDOF["m"]))
+TRUE_PEAK_HZ = np.sqrt(SDOF["k"] / SDOF["m"]) / (2 * np.pi) / np.sqrt(1 - 2 * TRUE_ZETA**2)
+TRUE_PEAK_DB = 20 * np.log10(1 / (2 * TRUE_ZETA * np.sqrt(1 - TRUE_ZETA**2) * SDOF["m"]))
+PEAK_FREQ_REL = 0.01
+PEAK_LEVEL_DB = 1.0
+PEAK_BIAS_WARN_DB = 1.0  # bode warns beyond it (sysdiag.frequency.resolution)
 
 
 @pytest.fixture(scope="module")
@@ -154,6 +162,41 @@ def test_json_summary(sysdiag, nozzle, tmp_path):
         "frf_data": (tmp_path / "f_data.csv").as_posix(),
         "plots": [],
     }
+
+
+@pytest.mark.parametrize("method", ["h1", "spa"])
+def test_default_data_peak_is_the_true_resonance(sysdiag, nozzle, tmp_path, method):
+    """Issue 11 item 4: with the default segment (lag) the data's peak is the resonance of the
+    simulated plant; it was 8.33 Hz / 14.3 dB for h1 (the edge of a coherent band, 0.225 Hz
+    resolution) and none near it for spa (lag 30, coherent above 25 Hz). Measured: h1 20.86 dB
+    at 8.716 Hz (5000 samples), spa 20.83 dB at 8.722 Hz (lag 5325)."""
+    data, model = nozzle
+    out = tmp_path / "f.csv"
+    r = sysdiag("bode", model, "--data", data, "--method", method, "-o", out, "--json")
+    assert r.code == 0, r.err
+    assert r.err == ""  # no warning: the resolution suits the mode
+    d = json.loads(r.out)["pairs"][PAIR]["data"]
+    assert abs(d["peak_hz"] / TRUE_PEAK_HZ - 1) <= PEAK_FREQ_REL, d["peak_hz"]
+    assert abs(d["peak_db"] - TRUE_PEAK_DB) <= PEAK_LEVEL_DB, d["peak_db"]
+    assert d["peak_note"] is None and d["setting_from"].startswith("modes")
+    (mode,) = d["modes"]
+    assert abs(mode["peak_bias_db"]) < PEAK_BIAS_WARN_DB
+
+
+def test_a_too_coarse_segment_warns_and_reports_no_peak(sysdiag, nozzle, tmp_path):
+    data, model = nozzle
+    args = ["bode", model, "--data", data, "--nperseg", "2222", "-o", tmp_path / "f.csv"]
+    r = sysdiag(*args, "--json")
+    assert r.code == 0, r.err
+    d = json.loads(r.out)["pairs"][PAIR]["data"]
+    assert d["peak_hz"] is None and d["peak_db"] is None
+    assert "edge of the coherent band" in d["peak_note"] and d["setting_from"] == "given"
+    assert "too coarse for the mode at 8.717 Hz" in r.err
+    assert "smoothed down by about 2.2 dB" in r.err and "no resolved peak" in r.err
+    for p in (tmp_path / "f.csv", tmp_path / "f_data.csv"):
+        p.unlink()
+    r = sysdiag(*args)
+    assert r.code == 0 and "not resolved" in r.out and "2222 samples (as given)" in r.out
 
 
 def test_table_for_a_person(sysdiag, nozzle, tmp_path):

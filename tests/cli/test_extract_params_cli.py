@@ -20,9 +20,9 @@ EXIT_USAGE, EXIT_ESTIMATION = 2, 3
 TRUTH = {"m": 2.0, "k": 6000.0, "c": 5.0}
 #: The exact pole/gain map on an OE model of 10 000 samples at 30 dB SNR.
 MODEL_TOL = 0.005
-#: The paper's FRF reading of the model's FRF (the -90/+90 degree crossing of a ZOH model
-#: lies 0.13 % below fn, the Nyquist mass line 0.3 % below 1/m).
-FRF_READING_TOL = 0.01
+#: The paper's FRF reading of the model's FRF (read on its continuous equivalent: as close as
+#: the pole/gain map; the raw ZOH model's -90/+90 degree crossing lay 0.13 % below fn).
+FRF_READING_TOL = 0.005
 #: The reading of a measured H1 estimate (three Welch averages of 5000 samples).
 MEASURED_FRF_TOL = 0.02
 #: LSCF on a noise-free model FRF: frequency and damping ratio of the mode.

@@ -38,9 +38,9 @@ CFG = {
 }
 #: m, k, c of the OE fits: relative error bound required for every seed.
 PEM_REL_TOL = 0.005
-#: frf-reading on the same fits: the ZOH half-sample phase lag shifts the -90 degree crossing
-#: (about +0.25 % in m, +0.2 % in c on exact data); a few per cent required.
-FRF_READING_REL_TOL = 0.02
+#: frf-reading on the same fits: read on the continuous equivalent (no ZOH half-sample lag, which
+#: moved the -90 degree crossing by -0.125 % and m by +0.25 %), as close as the pole/gain map.
+FRF_READING_REL_TOL = 0.005
 #: Exact ZOH models: the pole/gain map is exact up to rounding of ss2tf.
 EXACT_REL_TOL = 1e-7
 N_ACCURACY_SEEDS = 20
@@ -126,10 +126,10 @@ def test_exact_zoh_model_gives_exact_parameters(output):
 
 @pytest.mark.parametrize("output", ["displacement", "velocity", "acceleration"])
 def test_frf_reading_on_exact_model(output):
-    """The graphical procedure on the exact model: within 0.7 % (ZOH phase lag of the FRF)."""
+    """The graphical procedure on the exact model's continuous equivalent: exact."""
     p = sdof_from_model(_exact_model(output), method="frf-reading")
     for name in "mkc":
-        assert abs(_rel(p, name)) < 0.007, (name, p.value(name))
+        assert abs(_rel(p, name)) < EXACT_REL_TOL, (name, p.value(name))
     r = p.info["readings"]
     assert r["f_phase_crossing_hz"] == pytest.approx(p.value("fn_hz"))
     if output == "displacement":
@@ -203,7 +203,8 @@ def test_pem_fits_give_m_k_c_within_half_a_percent(output):
     # measured (seeds 0..19), m / k / c: displacement 0.087 / 0.089 / 0.100 %,
     # acceleration 0.129 / 0.130 / 0.297 %
     assert max(worst.values()) < PEM_REL_TOL, worst
-    # measured: displacement 0.32 / 0.09 / 0.23 %, acceleration 0.38 / 0.63 / 0.41 %
+    # measured: displacement 0.090 / 0.089 / 0.100 %, acceleration 0.129 / 0.130 / 0.153 %
+    # (before the hold was removed: 0.32 / 0.09 / 0.23 % and 0.38 / 0.63 / 0.41 %)
     assert max(worst_frf.values()) < FRF_READING_REL_TOL, worst_frf
 
 
@@ -287,12 +288,16 @@ def test_checks_flag_unphysical_and_higher_order_models():
     assert any("the model has 4 poles" in c for c in p2.checks)
 
 
-def test_default_quantity_and_non_si_units():
+def test_unknown_quantity_is_never_assumed_and_non_si_units():
     mdl = _poly_model(_exact_model("displacement").poly[0].F[0], B=(1e-6, 1e-6), unit="mm")
     mdl.outputs = [Channel("x", "mm", "other", "output")]
-    p = sdof_from_model(mdl)
+    with pytest.raises(InputDataError, match="quantity 'other'") as info:
+        sdof_from_model(mdl)
+    assert "--quantity displacement" in info.value.hint  # what the unit says
+    with pytest.raises(InputDataError, match=r"mm \(displacement\)"):
+        sdof_from_model(mdl, quantity="velocity")
+    p = sdof_from_model(mdl, quantity="displacement")
     assert p.info["quantity"] == "displacement"
-    assert any("displacement assumed" in c for c in p.checks)
     assert p.parameters["k"]["unit"] == "N/mm"
     assert any("not SI" in c for c in p.checks)
 

@@ -52,7 +52,11 @@ def _plot_formats() -> tuple[str, ...]:
 @click.option("--fmax", type=float, help="Highest grid frequency in Hz, at most Nyquist.")
 @click.option("--band", type=schema_choice("bode.band"), help="Model band (bode.band).")
 @click.option("--method", type=schema_choice("bode.method"), help="Estimate from --data.")
-@click.option("--nperseg", type=int, help="Welch segment length in samples (h1, h2, hv).")
+@click.option(
+    "--nperseg",
+    type=int,
+    help="Welch segment length in samples (h1, h2, hv); default from the record and modes.",
+)
 @click.option("--period", type=int, help="Period in samples (periodic; bode.period_samples).")
 @click.option("--coherence-threshold", type=float, help="Coherence above which a band is coherent.")
 @click.option(
@@ -101,10 +105,19 @@ def bode(
                     over the data with its band shaded and its modes marked; for MIMO one
                     file bode_<output>-<input>.png per pair (.svg with --plot-format svg)
 
-    The table (and --json) gives per pair the peak and its frequency (the data's within its
-    coherent bands), the DC gain, the modes, the coherent band(s) where the (multiple)
-    coherence of the output exceeds bode.coherence_threshold, and the band methods. An output
-    with no coherent band is a warning, or exit 3 with --require-coherence.
+    The default Welch segment (h1, h2, hv) and spa lag resolve the model's modes: they are
+    lengthened from the record-based default (N/4.5 samples; spa: min(N/10, 30)) until the
+    sharpest mode's peak is smoothed down by at most 0.5 dB, keeping at least 2.5 independent
+    averages for the coherence (one more per further input); a resolution that smooths a
+    mode's peak by more than 1 dB is a warning.
+
+    The table (and --json) gives per pair the peak and its frequency, the DC gain, the modes,
+    the coherent band(s) where the (multiple) coherence of the output exceeds
+    bode.coherence_threshold, the resolution, the segment or lag, and the band methods. The
+    data's peak is reported only where it is resolved: the largest magnitude in the coherent
+    bands, a local maximum inside a band (not on its edge), interpolated between frequencies;
+    otherwise "not resolved" and a warning. An output with no coherent band is a warning, or
+    exit 3 with --require-coherence.
 
     \b
     $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/data.h5 -o runs/nozzle/frf.csv \\
@@ -190,6 +203,8 @@ def summary_tables(summary: dict) -> list:
         ]
         if d is not None and d.get("resolution_hz"):
             rows.append(("resolution", "-", f"{number(d['resolution_hz'])} Hz"))
+        if d is not None and _setting(d):
+            rows.append(("lag" if d.get("lag") else "segment", "-", _setting(d)))
         for row in rows:
             if d is not None:
                 table.add_row(*row)
@@ -202,7 +217,20 @@ def summary_tables(summary: dict) -> list:
 def _peak(part: dict | None) -> str:
     if part is None:
         return "-"
+    if number(part["peak_hz"]) == "-":
+        return "not resolved"
     return f"{number(part['peak_db'], '.2f')} dB at {number(part['peak_hz'])} Hz"
+
+
+def _setting(d: dict) -> str | None:
+    """``5000 samples (from the modes)`` for the segment length or lag of an estimate."""
+    value = d.get("nperseg") or d.get("lag")
+    if not value:
+        return None
+    how = {"given": "as given", "record": "from the record length"}.get(
+        d.get("setting_from"), f"from the {d.get('setting_from')}"
+    )
+    return f"{value} samples ({how})"
 
 
 def _band(part: dict | None) -> str:

@@ -61,6 +61,11 @@ def extract_params(
     extract_params.equation). When the config holds the simulated plant, the table shows the
     truth and the error of each estimate.
 
+    The FRF reading removes what biases a read-off value: the zero-order hold's half-sample
+    lag (a model is read on its continuous equivalent), the grid of a measured frf's lines
+    and the leakage of a Welch estimate (its resonance is read on an SDOF curve fitted
+    through a model of the estimator); its intervals carry the random error that is left.
+
     \b
     The nozzle's m, k, c from its OE model, both methods, with the truth of the config:
     $ sysdiag extract-params runs/nozzle/model.json -c configs/nozzle.yaml \\
@@ -76,9 +81,14 @@ def extract_params(
           --set 'extract_params.equation=force = m*d2(disp)/dt2 + c*d(disp)/dt + k*disp' \\
           -o params.json
 
-    Exit codes: 2 for the wrong artifact kind, a template that does not fit the input or a
-    quantity that contradicts it; 3 when no oscillatory mode, coherent band or stable pole
-    is found.
+    The sdof template needs the output's quantity: --quantity, the model's output channel,
+    or its quantity in the config's system.outputs; nothing is assumed.
+
+    Exit codes: 2 for the wrong artifact kind, a template that does not fit the input, or a
+    quantity that is unknown or contradicts the input's output channel (its quantity or
+    unit); 3 when no oscillatory mode, coherent band or stable pole is found, or when m, k,
+    c, fn or zeta comes out negative or not finite (not a physical spring-mass-damper). In
+    the side-by-side frf reading such a value is withheld (null) with a note in the checks.
     """
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.extract_params import run_extract_params

@@ -63,6 +63,12 @@ def _orders(flag: str, value: str | None):
 @click.option(
     "--threads", type=int, default=1, show_default=True, help="BLAS threads for the linear algebra."
 )
+@click.option(
+    "--allow-unconverged",
+    is_flag=True,
+    help="Keep a PEM estimate that stopped without converging (exit 0 with a warning; "
+    "the model says converged: false). Default: exit 3.",
+)
 @output_options
 def identify(
     data,
@@ -82,13 +88,19 @@ def identify(
     export_path,
     trajectory_path,
     threads,
+    allow_unconverged,
     out: Output,
 ):
     """Identify a model from one or more datasets (several = one multi-experiment estimate).
 
     The structure and orders come from the config's identify section, --set, or the flags.
     The model artifact holds the structure, orders, delays, coefficients, Ts, noise variance,
-    parameter covariance, loss, AIC/FPE and the poles and zeros of every channel pair.
+    parameter covariance, loss, AIC/FPE, the poles and zeros of every channel pair, and
+    whether the estimator converged (converged, iterations).
+
+    A prediction-error (armax, oe, bj, poly) search that stops without converging
+    (identify.max_iter reached, or stalled) is exit 3 and writes nothing, unless
+    --allow-unconverged (identify.allow_unconverged) keeps it with a warning.
 
     \b
     Output-error model of the nozzle, exported for MATLAB too:
@@ -111,6 +123,7 @@ def identify(
             "identify.structure": structure,
             **{f"identify.{key}": _orders(key, value) for key, value in orders.items()},
             "identify.order": order,
+            "identify.allow_unconverged": allow_unconverged,
         }
     )
     cfg = load_config(config_path, [*overrides, *flags])

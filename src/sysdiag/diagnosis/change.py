@@ -26,9 +26,14 @@ Thresholds
     Set from the null distribution of the statistic's record maximum for white Gaussian
     residuals of the same length, simulated (``monte_carlo_runs`` records, fixed seed) and
     extrapolated into the tail with the theoretical tail shape: ``P(M > h) = C exp(-h)`` for
-    maxima of log-likelihood-ratio CUSUMs (Wald's identity), ``C h exp(-h)`` for the GLR of a
+    maxima of log-likelihood-ratio CUSUMs (Wald's identity), ``C h^2 exp(-h)`` for the GLR of a
     two-parameter change; ``C`` is fitted at the empirical ``1 - TAIL_FRACTION`` quantile. The
-    simulations are cached per record length within a process.
+    simulations are cached per record length within a process. The GLR's ``h^2`` (not the
+    ``h`` of a scan over the change time alone) is that of a scan over two free times, the
+    change ``j`` and the end ``k``: ``G(j, k)`` is a two-parameter likelihood ratio over a
+    two-dimensional index set. With ``h exp(-h)`` the 0.17 % threshold of 146- and 296-sample
+    records was exceeded by 0.29 and 0.35 % of 20 000 white records; with ``h^2 exp(-h)`` by
+    0.20 and 0.18 %.
 """
 
 from __future__ import annotations
@@ -51,7 +56,9 @@ MC_CHUNK = 50
 #: Simulated records per GLR batch (the surface is blocks x blocks per record).
 GLR_CHUNK = 8
 #: Name in the report of each tail law of :func:`~sysdiag.diagnosis.residuals.tail_threshold`.
-TAIL_NAMES = {"exp": "exponential", "xexp": "x exp(-x)"}
+TAIL_NAMES = {"exp": "exponential", "xexp": "x exp(-x)", "x2exp": "x^2 exp(-x)"}
+#: Tail law of the GLR's record maximum (see the module docstring).
+GLR_TAIL = "x2exp"
 
 
 def min_segment(n: int, fraction: float) -> int:
@@ -233,7 +240,7 @@ def glr_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]:
     seg = min_segment(n, cfg.change_min_segment)
     edges = _grid(n)
     null_s = _glr_null(n, seg, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
-    thr = tail_threshold(null_s, alpha_split(alpha, ny), "xexp")
+    thr = tail_threshold(null_s, alpha_split(alpha, ny), GLR_TAIL)
     surfaces = [glr_surface(res.e[:, i][None, :], edges, seg)[0] for i in range(ny)]
     out = int(np.argmax([s.max() for s in surfaces]))  # same null for every output
     g = surfaces[out]
@@ -247,7 +254,7 @@ def glr_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]:
         change_time = float(res.time[min(edges[j], n - 1)])
     stat_series = np.where(np.isfinite(per_k), per_k, 0.0)
     details = {"output": out, "min_segment_samples": seg, "blocks": int(edges.size - 1)}
-    result = _monte_carlo_result("glr", stat, thr, alpha, null_s, "xexp", ny,
+    result = _monte_carlo_result("glr", stat, thr, alpha, null_s, GLR_TAIL, ny,
                                  (alarm_time, change_time), details)  # fmt: skip
     t_edges = res.time[np.clip(edges - 1, 0, n - 1)]
     return result, {"time": t_edges, "statistic": stat_series, "threshold": thr}

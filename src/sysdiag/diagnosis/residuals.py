@@ -321,14 +321,17 @@ def _log_tail(x: float, shape) -> float:
         return -x
     if shape == "xexp":
         return math.log(x) - x
+    if shape == "x2exp":
+        return 2.0 * math.log(x) - x
     return (0.5 * shape[1] - 1.0) * math.log(x) - 0.5 * x  # ("chi2", dof)
 
 
 def tail_threshold(sample: np.ndarray, alpha: float, shape) -> float:
     """Threshold exceeded with probability ``alpha`` by a statistic whose simulated null values
     are ``sample``: the empirical quantile down to ``TAIL_FRACTION``, beyond it the tail law
-    ``C g(x)`` (``shape``: ``"exp"`` for ``exp(-x)``, ``"xexp"`` for ``x exp(-x)``,
-    ``("chi2", dof)`` for ``x^(dof/2-1) exp(-x/2)``) with ``C`` fitted at that quantile."""
+    ``C g(x)`` (``shape``: ``"exp"`` for ``exp(-x)``, ``"xexp"`` for ``x exp(-x)``, ``"x2exp"``
+    for ``x^2 exp(-x)``, ``("chi2", dof)`` for ``x^(dof/2-1) exp(-x/2)``) with ``C`` fitted at
+    that quantile."""
     from scipy.optimize import brentq
 
     u = float(np.quantile(sample, 1.0 - TAIL_FRACTION))

@@ -17,7 +17,9 @@ class BodeConfig(StrictModel):
     ``confidence``, ``seed``: the model's confidence band (``auto`` = the delta method when the
     model has a parameter covariance). ``method`` and its settings (``window``, ``nperseg``,
     ``noverlap``, ``smoothing``, ``lag``, ``period_samples``, ``drop_periods``): the estimate from
-    ``--data``. ``coherence_threshold`` and ``coherence_min_points``: a coherent band is a run of
+    ``--data``; ``nperseg``/``noverlap`` and ``lag`` left unset are chosen from the record and
+    the model's modes (:mod:`sysdiag.frequency.resolution`). ``coherence_threshold`` and
+    ``coherence_min_points``: a coherent band is a run of
     at least ``coherence_min_points`` consecutive frequencies whose coherence exceeds the
     threshold.
     """

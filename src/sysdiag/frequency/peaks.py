@@ -7,8 +7,9 @@
   points by bounded minimisation on the model itself (relative tolerance :data:`PEAK_XTOL`).
 * The DC gain is the response at 0 Hz (``z = 1``), where a real-coefficient model is real: it
   keeps its sign.
-* The data's peak is the largest estimated magnitude within the coherent bands when any grid
-  point of them is finite, else over the whole estimate.
+* The data's peak is the largest estimated magnitude within the coherent bands, reported only
+  where it is resolved: a local maximum inside a coherent band (not on its edge), interpolated
+  between the frequencies of the estimate (:func:`data_peak`).
 """
 
 from __future__ import annotations
@@ -136,9 +137,16 @@ def model_dc_gain(model: Model, i: int, j: int) -> tuple[float, float]:
 
 
 def data_peak(
-    fr: FrequencyResponse, i: int, j: int, bands: Sequence[Sequence[float]]
-) -> tuple[float, float]:
-    """``(f_hz, mag_db)`` of the largest estimated magnitude, within the coherent bands if any.
+    fr: FrequencyResponse, i: int, j: int, bands: Sequence[Sequence[float]] | None
+) -> tuple[float, float, str | None]:
+    """``(f_hz, mag_db, note)`` of the data's peak, where the estimate resolves one.
+
+    The candidate is the largest finite magnitude within the coherent bands. It is a resolved
+    peak when both neighbouring frequencies lie in the same coherent band (a local maximum
+    inside the band, not on its edge, where a coherence dip at a poorly resolved resonance
+    would otherwise put it); it is then interpolated by the parabola in frequency through the
+    reciprocal squared magnitudes of the three frequencies (exact for the Lorentzian ``|H|^2``
+    of a lightly damped mode).
 
     Parameters
     ----------
@@ -146,23 +154,52 @@ def data_peak(
         An estimate from data.
     i, j : int
         Output and input index of the pair.
-    bands : sequence of (float, float)
-        Coherent frequency ranges in Hz; empty for the whole estimate.
+    bands : sequence of (float, float), or None
+        Coherent frequency ranges in Hz (empty: none is coherent); None for an estimate
+        without coherence, whose whole span counts as one band.
 
     Returns
     -------
-    (float, float)
-        Frequency in Hz and magnitude in dB (``nan`` when no magnitude is finite).
+    (float, float, str or None)
+        Frequency in Hz and magnitude in dB of the resolved peak and None, or ``nan, nan``
+        and why no peak is resolved.
     """
-    mag = fr.magnitude_db()[:, i, j]
-    mask = np.isfinite(mag)
-    if bands:
-        inside = np.zeros_like(mask)
-        for lo, hi in bands:
-            inside |= (fr.freq_hz >= lo) & (fr.freq_hz <= hi)
-        if np.any(inside & mask):
-            mask &= inside
-    if not np.any(mask):
-        return float("nan"), float("nan")
-    k = int(np.flatnonzero(mask)[np.argmax(mag[mask])])
-    return float(fr.freq_hz[k]), float(mag[k])
+    f = fr.freq_hz
+    mag = np.abs(fr.response[:, i, j])
+    spans = [(f[0], f[-1])] if bands is None else [tuple(b) for b in bands]
+    if not spans:
+        return float("nan"), float("nan"), "no coherent band"
+    where = np.full(f.shape, -1)
+    for b, (lo, hi) in enumerate(spans):
+        where[(f >= lo) & (f <= hi)] = b
+    ok = (where >= 0) & np.isfinite(mag)
+    if not np.any(ok):
+        return float("nan"), float("nan"), "no finite magnitude in the coherent bands"
+    k = int(np.flatnonzero(ok)[np.argmax(mag[ok])])
+    lo, hi = spans[where[k]]
+    inner = 0 < k < f.size - 1 and where[k - 1] == where[k] == where[k + 1]
+    if not (inner and np.all(np.isfinite(mag[k - 1 : k + 2])) and mag[k] > 0):
+        what = "estimate" if bands is None else "coherent band"
+        with np.errstate(divide="ignore"):
+            level = 20 * np.log10(mag[k])
+        return (
+            float("nan"),
+            float("nan"),
+            f"the largest magnitude ({level:.1f} dB at {f[k]:.4g} Hz) is on the edge of the "
+            f"{what} {lo:.4g}-{hi:.4g} Hz: no resolved peak",
+        )
+    return (*_interpolated_peak(f[k - 1 : k + 2], mag[k - 1 : k + 2]), None)
+
+
+def _interpolated_peak(f3: np.ndarray, mag3: np.ndarray) -> tuple[float, float]:
+    """Vertex of the parabola through ``1 / |H|^2`` at three frequencies (the middle one the
+    largest magnitude), as ``(f_hz, mag_db)``; the middle point when it is not a minimum."""
+    x = f3 - f3[1]
+    a, b, c = np.polyfit(x, 1.0 / mag3**2, 2)
+    if a <= 0:
+        return float(f3[1]), float(20 * np.log10(mag3[1]))
+    xv = float(np.clip(-b / (2 * a), x[0], x[2]))
+    p = float(np.polyval([a, b, c], xv))
+    if not p > 0:
+        return float(f3[1]), float(20 * np.log10(mag3[1]))
+    return float(f3[1] + xv), float(-10 * np.log10(p))

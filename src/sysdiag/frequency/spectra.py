@@ -257,6 +257,7 @@ def etfe_spectra(
     info = {
         "smoothing_bins": width,
         "n_records": len(records),
+        "n_samples": n,
         "detrend": detrend or False,
         "resolution_hz": fs / n,
     }
@@ -311,5 +312,11 @@ def spa_spectra(
         n_total += n
     s = total / n_total
     n_d = np.full(freq.shape, n_total / np.sum(lag_window**2))
-    info = {"lag": m, "n_records": len(records), "detrend": detrend or False}
+    info = {
+        "lag": m,
+        "n_records": len(records),
+        "n_samples": n_min,
+        "detrend": detrend or False,
+        "resolution_hz": 1.0 / (m * ts),  # about 2 pi / M rad/sample (Ljung)
+    }
     return SpectralMatrices(freq, s[:, :nu, :nu], s[:, nu:, :nu], s[:, nu:, nu:], n_d, info)

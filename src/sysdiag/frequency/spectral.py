@@ -22,11 +22,16 @@ All estimates are ratios of averaged spectral matrices with the convention
     Blackman-Tukey spectral analysis (MATLAB ``spa``): covariances ``R_ab(tau) = 1/N sum_t
     a(t + tau) b(t)`` up to lag ``M`` with the Hann lag window ``W(tau) = (1 + cos(pi tau / M))
     / 2``, transformed at the requested frequencies; ``H = Phi_yu Phi_uu^-1``. Default
-    ``M = min(N / 10, 30)`` and 128 frequencies ``f_nyq (1..128) / 128``.
+    ``M = min(N / 10, 30)`` (MATLAB), lengthened for the modes given (below), and 128
+    frequencies ``f_nyq (1..128) / 128``.
 
 The Welch methods (h1, h2, hv) average ``nperseg``-sample segments (``noverlap`` overlap, the
 given window, per-segment detrending) over every record given, so several records of one
-length averaged with one segment each is the usual impact-test average over hits.
+length averaged with one segment each is the usual impact-test average over hits. The default
+segment is ``N / 4.5`` at 50 % overlap; given the half-power bandwidths of the modes to resolve
+(``bandwidths_hz``, e.g. a model's modes), the default segment and spa lag are lengthened until
+the sharpest peak's leakage bias is small, keeping enough averages for the coherence
+(:mod:`sysdiag.frequency.resolution`).
 
 Coherence and random-error band (all methods): ordinary coherence ``|S_yu|^2 / (S_uu S_yy)`` per
 pair and multiple coherence ``S_yu S_uu^-1 S_yu^H / S_yy`` per output. The normalised random error
@@ -48,6 +53,7 @@ import numpy as np
 
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError, EstimationError
+from sysdiag.frequency.resolution import default_spa_lag, default_welch_segment
 from sysdiag.frequency.response import (
     DEFAULT_CONFIDENCE,
     FrequencyResponse,
@@ -179,6 +185,7 @@ def spectral_estimate(
     lag: int | None = None,
     freq_hz=None,
     confidence: float = DEFAULT_CONFIDENCE,
+    bandwidths_hz: Sequence[float] = (),
 ) -> FrequencyResponse:
     """Non-parametric frequency-response estimate from input/output data.
 
@@ -189,17 +196,22 @@ def spectral_estimate(
     method : {"h1", "h2", "hv", "etfe", "spa"}, optional
         See the module docstring.
     window, nperseg, noverlap : optional
-        Welch settings of h1, h2, hv (see :func:`welch_spectra`).
+        Welch settings of h1, h2, hv (see :func:`welch_spectra`); the defaults are
+        :func:`~sysdiag.frequency.resolution.default_welch_segment`.
     detrend : {"constant", "linear", False}, optional
         Per segment (Welch) or per record (etfe, spa).
     smoothing : int, optional
         ETFE frequency smoothing width in bins (:func:`etfe_spectra`).
     lag : int, optional
-        spa lag window size ``M`` (:func:`spa_spectra`).
+        spa lag window size ``M`` (:func:`spa_spectra`); the default is
+        :func:`~sysdiag.frequency.resolution.default_spa_lag`.
     freq_hz : array_like, optional
         spa frequencies.
     confidence : float, optional
         Two-sided level of the random-error band.
+    bandwidths_hz : sequence of float, optional
+        Half-power bandwidths ``2 zeta fn`` of the modes the default segment length (h1, h2,
+        hv) or lag (spa) should resolve; empty: defaults from the record length alone.
 
     Returns
     -------
@@ -207,6 +219,9 @@ def spectral_estimate(
         ``method`` as asked; ``coherence`` and ``multiple_coherence``; the band
         (``band_method="random_error"``) except for an unsmoothed single-record ETFE, whose
         coherence is identically one and carries no information (coherence None, no band).
+        ``info["setting_from"]`` says how the segment length or lag was set: ``"given"``,
+        ``"record"``, ``"modes"`` or ``"modes, capped"`` (short of the bias target, to keep
+        enough averages).
 
     Raises
     ------
@@ -224,8 +239,14 @@ def spectral_estimate(
         "ts": float(records[0].ts),
         "confidence": confidence,
     }
+    lengths = [r.n_samples for r in records]
+    n_inputs = records[0].u.shape[1]
+    setting_from = "given"
     if method == "spa":
+        if lag is None:
+            lag, setting_from = default_spa_lag(lengths, names["ts"], bandwidths_hz, n_inputs)
         sp = spa_spectra(records, lag=lag, freq_hz=freq_hz, detrend=detrend)
+        sp.info["setting_from"] = setting_from
         return _renamed(frf_from_spectra(sp, "h1", **names), "spa")
     if method == "etfe":
         sp = etfe_spectra(records, smoothing=smoothing, detrend=detrend)
@@ -239,7 +260,15 @@ def spectral_estimate(
         if raw:
             fr.coherence = fr.multiple_coherence = None
         return fr
+    if nperseg is None:
+        # A window given as samples fixes the segment length: no default from the modes.
+        by_name = isinstance(window, str | tuple)
+        nperseg, overlap, setting_from = default_welch_segment(
+            lengths, names["ts"], window, bandwidths_hz if by_name else (), n_inputs
+        )
+        noverlap = overlap if noverlap is None else noverlap
     sp = welch_spectra(records, window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend)
+    sp.info["setting_from"] = setting_from
     return frf_from_spectra(sp, method, **names)
 
 

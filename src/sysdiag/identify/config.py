@@ -57,6 +57,9 @@ class IdentifyConfig(StrictModel):
     ridge: Annotated[float, Field(ge=0)] = 0.0
     max_iter: Annotated[int, Field(ge=1)] = 100
     tol: Annotated[float, Field(gt=0)] = 1e-8
+    allow_unconverged: bool = False
+    """Write (exit 0, with a warning) a PEM estimate that stopped without converging
+    (``max_iter`` reached or the search stalled); by default that is an estimation failure."""
     init: Literal["auto", "iv", "smb", "arx"] = "auto"
     forgetting: Annotated[float, Field(gt=0, le=1)] = 1.0
     rls_method: Literal["rls", "kalman", "rpem"] = "rls"

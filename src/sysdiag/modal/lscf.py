@@ -30,15 +30,19 @@ column over the outputs).
 
 Stabilization and selection
 ---------------------------
-Each physical pole of an order is compared with the nearest-in-frequency physical pole of the
-previous order: stable in frequency (relative change <= ``freq_tol``, default 1 %), damping
-(<= ``damping_tol``, 5 %) and mode shape (MAC >= ``mac_tol``, 0.98; not applicable to a single
-FRF). Labels: ``o`` new, ``f`` frequency, ``d`` frequency and damping, ``v`` frequency and
-vector, ``s`` all stable. Automatic selection clusters the ``s`` poles (``d`` when MAC is not
-applicable) by frequency (average linkage on the relative frequency distance, cut at
-``freq_tol``) and keeps the clusters holding poles of at least ``min_orders`` distinct orders;
-each selected mode is the cluster's median frequency and damping ratio, and its mode shape the
-LSFD residue with all selected poles.
+Each physical pole of an order is compared with the physical pole of the previous order that
+matches it best (among those within ``freq_tol`` in frequency the closest in damping, else the
+nearest in frequency): stable in frequency (relative change <= ``freq_tol``, default 1 %),
+damping (<= ``damping_tol``, 5 %) and mode shape (MAC >= ``mac_tol``, 0.98; not applicable to a
+single FRF). Labels: ``o`` new, ``f`` frequency, ``d`` frequency and damping, ``v`` frequency
+and vector, ``s`` all stable. Automatic selection clusters the poles stable in frequency and
+damping (``s`` and ``d``, :data:`SELECTED_LABELS`) by frequency (average linkage on the relative
+frequency distance, cut at ``freq_tol``) and keeps the clusters holding poles of at least
+``min_orders`` distinct orders. Each cluster's median frequency and damping ratio start a
+nonlinear least-squares refinement of all selected poles on the FRF
+(:mod:`sysdiag.modal.refine`; with the estimate's smoothing, of the smoothed modal model, so
+that a Welch or spa estimate's leakage does not inflate the damping); each mode's shape is its
+LSFD residue with the refined poles.
 """
 
 from __future__ import annotations
@@ -50,7 +54,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from sysdiag.errors import EstimationError, InputDataError
-from sysdiag.modal.lsfd import DEFAULT_RESIDUALS, _as_frf, lsfd_residues, mac
+from sysdiag.modal.lsfd import DEFAULT_RESIDUALS, Smoothing, _as_frf, lsfd_residues, mac
+from sysdiag.modal.refine import merge_unresolved, mode_pole, refine_poles
 from sysdiag.model.poles import continuous_poles
 
 #: BLAS threads used by :func:`lscf_fit` (its matrices are a few tens of columns wide): one
@@ -68,6 +73,10 @@ MAX_DAMPING = 0.2
 #: Default fraction of the orders in which a selected mode must be stable (at least 3).
 MIN_ORDERS_FRACTION = 0.25
 MIN_ORDERS_FLOOR = 3
+#: Chart labels a pole needs to count for the automatic selection: stable in frequency and
+#: damping. The mode-shape MAC is charted but does not gate: the per-order LSFD shapes move
+#: when a spurious pole of that order lands near a mode, while the mode itself stays put.
+SELECTED_LABELS = ("s", "d")
 
 
 def _reduced_matrices(omega_dt, h, weights, p_max):
@@ -133,9 +142,11 @@ class LscfResult:
         ``damping_ratio``, ``pole_s`` (``[re, im]``), ``freq_stable``, ``damping_stable``,
         ``mac_stable`` (None when not applicable), ``mac`` and ``label`` (o, f, d, v, s).
     selected : list of dict
-        Automatically selected modes: ``freq_hz``, ``damping_ratio``, ``pole_s``,
-        ``n_orders`` (orders in which the mode was stable), ``freq_spread_hz`` and
-        ``damping_spread`` (std over those orders), ``mode_shape`` (residue column(s) of the
+        Automatically selected modes: ``freq_hz``, ``damping_ratio``, ``pole_s`` (refined),
+        ``lscf_freq_hz`` and ``lscf_damping_ratio`` (the cluster medians it started from),
+        ``refined`` (whether the refinement lowered the misfit), ``n_orders`` (orders in
+        which the mode was stable), ``freq_spread_hz`` and ``damping_spread`` (std of the
+        LSCF poles over those orders), ``mode_shape`` (residue column(s) of the
         final LSFD, ``[ny * nu]`` of ``[re, im]``), ``mode_shape_normalized`` (unit largest
         component).
     min_orders : int
@@ -206,8 +217,15 @@ def _stabilize(chart_raw, shapes_by_order, tol) -> list[dict]:
             if prev is not None and prev[0].size:
                 plam, pshapes = prev
                 pf = np.abs(plam) / (2 * np.pi)
-                i = int(np.argmin(np.abs(pf - fn)))
-                pz = -plam[i].real / abs(plam[i])
+                pzs = -plam.real / np.abs(plam)
+                near = np.abs(pf - fn) <= freq_tol * pf
+                # The previous order's match: among its poles close in frequency the one closest
+                # in damping (a spurious pole nearer in frequency must not hide the mode).
+                if np.any(near):
+                    i = int(np.flatnonzero(near)[np.argmin(np.abs(pzs[near] - zeta) / pzs[near])])
+                else:
+                    i = int(np.argmin(np.abs(pf - fn)))
+                pz = pzs[i]
                 entry["freq_stable"] = bool(abs(fn - pf[i]) <= freq_tol * pf[i])
                 entry["damping_stable"] = bool(abs(zeta - pz) <= damping_tol * pz)
                 if shapes is not None and shapes[k].size > 1:
@@ -252,6 +270,8 @@ def lscf_fit(
     mac_tol: float = MAC_TOL,
     min_orders: int | None = None,
     residuals: tuple[int, ...] = DEFAULT_RESIDUALS,
+    refine: bool = True,
+    smoothing: Smoothing | None = None,
 ) -> LscfResult:
     """LSCF / PolyMAX poles over a range of orders, stabilization chart and selected modes.
 
@@ -278,6 +298,13 @@ def lscf_fit(
         n_orders))``).
     residuals : tuple of int, optional
         Residual-term powers of the LSFD (see :func:`lsfd_residues`).
+    refine : bool, optional
+        Refine the selected poles by nonlinear least squares on the FRF
+        (:func:`sysdiag.modal.refine.refine_poles`).
+    smoothing : Smoothing, optional
+        The smoothing of a non-parametric estimate (its lag kernel and sample time): the
+        refinement and the mode shapes then fit the smoothed modal model, which removes the
+        estimate's leakage bias of the damping.
 
     Returns
     -------
@@ -298,6 +325,8 @@ def lscf_fit(
         mac_tol=mac_tol,
         min_orders=min_orders,
         residuals=residuals,
+        refine=refine,
+        smoothing=smoothing,
     )
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
         return _lscf(freq_hz, H, band, orders, ts_equivalent, **kwargs)
@@ -317,6 +346,8 @@ def _lscf(
     mac_tol,
     min_orders,
     residuals,
+    refine,
+    smoothing,
 ) -> LscfResult:
     f, h = _as_frf(freq_hz, H)
     band = (float(np.min(f)), float(np.max(f))) if band is None else tuple(map(float, band))
@@ -363,7 +394,7 @@ def _lscf(
         (row["order"], complex(*pole["pole_s"]))
         for row in chart
         for pole in row["poles"]
-        if pole["label"] == "s"
+        if pole["label"] in SELECTED_LABELS
     ]
     modes = []
     for cl in _cluster(cands, freq_tol):
@@ -373,22 +404,31 @@ def _lscf(
         fn = np.array([abs(lk) / (2 * np.pi) for _, lk in cl])
         ze = np.array([-lk.real / abs(lk) for _, lk in cl])
         fm, zm = float(np.median(fn)), float(np.median(ze))
-        wn = 2 * np.pi * fm
-        lam = complex(-zm * wn, wn * math.sqrt(1 - zm**2))
         modes.append(
             {
                 "freq_hz": fm,
                 "damping_ratio": zm,
-                "pole_s": [lam.real, lam.imag],
+                "lscf_freq_hz": fm,
+                "lscf_damping_ratio": zm,
                 "n_orders": n_orders,
                 "freq_spread_hz": float(np.std(fn)),
                 "damping_spread": float(np.std(ze)),
             }
         )
     modes.sort(key=lambda m: m["freq_hz"])
+    if smoothing is not None:
+        modes = merge_unresolved(modes, smoothing.resolution_hz)
+    refined = False
     if modes:
-        lam = np.array([complex(*m["pole_s"]) for m in modes])
-        res, _ = lsfd_residues(f, h, lam, residuals)
+        lam = np.array([mode_pole(m["freq_hz"], m["damping_ratio"]) for m in modes])
+        if refine:
+            lam, refined = refine_poles(f, h, lam, residuals, smoothing, max_damping)
+        for m, lk in zip(modes, lam, strict=True):
+            m["freq_hz"] = float(abs(lk) / (2 * np.pi))
+            m["damping_ratio"] = float(-lk.real / abs(lk))
+            m["pole_s"] = [float(lk.real), float(lk.imag)]
+            m["refined"] = refined
+        res, _ = lsfd_residues(f, h, lam, residuals, smoothing)
         for m, r in zip(modes, res, strict=True):
             v = r.ravel()
             vn = v / v[np.argmax(np.abs(v))]
@@ -402,6 +442,9 @@ def _lscf(
         "residuals": list(residuals),
         "n_inputs": nu,
         "n_outputs": ny,
+        "selected_labels": list(SELECTED_LABELS),
+        "refine": bool(refine),
+        "leakage_corrected": smoothing is not None,
     }
     return LscfResult(
         freq_hz=f,

@@ -377,7 +377,12 @@ class Model:
         return control.tf(nums, dens, self.ts)
 
     def to_dict(self) -> dict:
-        """The model artifact's content (without the envelope)."""
+        """The model artifact's content (without the envelope).
+
+        ``converged`` and ``iterations`` summarise the estimator's search (from ``info``):
+        false for a PEM estimate that stopped at ``max_iter`` or stalled; true and 0 for the
+        closed-form estimators.
+        """
         d: dict[str, Any] = {
             "structure": self.structure,
             "ts": self.ts,
@@ -394,6 +399,9 @@ class Model:
             "fit": self.fit,
             "preprocessing": self.preprocessing,
             "info": self.info,
+            # An iterative estimator's outcome (PEM); closed-form ones converge in 0 iterations.
+            "converged": bool(self.info.get("converged", True)),
+            "iterations": int(self.info.get("iterations", 0)),
         }
         if self.poly is not None:
             d["polynomial"] = [b.to_dict() for b in self.poly]

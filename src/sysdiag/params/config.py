@@ -7,7 +7,8 @@ Fields
     ``linear`` (a dataset).
 ``quantity``
     What the output measures for the SDOF template; None takes it from the input's output
-    channel. A value that contradicts the input's channel is an input-data error (exit 2).
+    channel, else from ``system.outputs``. None known, or a value that contradicts the
+    input's channel (its quantity or unit), is an input-data error (exit 2).
 ``method``
     SDOF on a model: the exact pole/gain map (``model``), the paper's FRF reading
     (``frf-reading``) or both side by side. A frf is always read (``frf-reading``).
@@ -16,7 +17,8 @@ Fields
 ``interval``
     ``delta`` (model covariance, or Newey-West for time-data templates) or ``bootstrap``
     (time-data templates: ``n_boot`` replicates of ``segments`` contiguous pieces; a frf's
-    reading: ``n_boot`` Monte Carlo draws from the frf's random-error band, always).
+    reading: ``n_boot`` Monte Carlo draws from its random error, always, and as many
+    simulated replicates of a Welch estimate).
 ``equation``
     The linear template, e.g. ``force = m*d2(x)/dt2 + c*d(x)/dt + k*x``.
 ``band_hz``
@@ -31,9 +33,11 @@ Fields
     exceeds the threshold.
 ``cutoff_hz``, ``zoh_inputs``
     Time-data templates: the common low-pass cut-off, and whether the inputs were held by a
-    zero-order hold (None: yes for simulated datasets, no for imported ones).
+    zero-order hold (None: yes for simulated datasets, no for imported ones). The reading of a
+    measured frf also removes the hold's half-sample lag when its input was held (None: what
+    ``bode`` recorded from its datasets, yes for a model's response).
 ``seed``
-    Of the bootstrap and Monte Carlo draws.
+    Of the bootstrap and Monte Carlo draws (and of a Welch frf's simulated replicates).
 """
 
 from __future__ import annotations

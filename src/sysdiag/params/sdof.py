@@ -26,7 +26,10 @@ peak-to-static ratio ``Q = |G_peak| / |G(0)| = 1 / (2 zeta sqrt(1 - zeta^2))`` g
 Acceleration reads the mass line ``|G|`` at the Nyquist frequency (``m = 10^(-Ginf_dB / 20)``),
 the +90 degree crossing and ``Q = |G_peak| / |G_inf|`` (the same relation); velocity reads the
 0 degree crossing, ``c = 1 / |G_peak|`` and the half-power bandwidth ``c / m``. The readings are
-returned in ``info["readings"]``.
+returned in ``info["readings"]``. The FRF read is the model's continuous equivalent (the exact
+inverse of the ZOH map, :class:`~sysdiag.params.frf_reading.HoldFreeResponse`): the discrete
+FRF lags by half a sample, which puts its -90 degree crossing 0.125 % below fn on the nozzle;
+the mass line is then the feedthrough ``G(oo)``.
 
 Uncertainty: the 95 % intervals are ``value +/- 1.96 std`` with ``std`` from the delta method
 on the model covariance (:mod:`sysdiag.model.delta`), for either method.
@@ -61,6 +64,16 @@ from sysdiag.params.user_template import linear_template_from_data, parse_templa
 
 SDOF_QUANTITIES = ("displacement", "velocity", "acceleration")
 SI_OUTPUT_UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s^2"}
+#: Output units that tell the measured quantity (a quantity contradicting them is exit 2).
+UNIT_QUANTITY = {
+    **{u: q for q, u in SI_OUTPUT_UNITS.items()},
+    "mm": "displacement",
+    "mm/s": "velocity",
+    "m/s2": "acceleration",
+    "mm/s^2": "acceleration",
+}
+#: SDOF parameters that physics makes positive: a value <= 0 or not finite is never a result.
+POSITIVE_SDOF = ("m", "k", "c", "fn_hz", "zeta", "wn_rad_s", "compliance")
 SDOF_METHODS = ("model", "frf-reading")
 #: A pole pair is complex when ``|Im z| > COMPLEX_TOL`` (relative to ``max(1, |z|)``).
 COMPLEX_TOL = 1e-7
@@ -99,22 +112,39 @@ def _units(model: Model, quantity: str, i: int, j: int) -> tuple[dict, list[str]
 
 
 def _resolve_quantity(model: Model, quantity: str | None, i: int) -> tuple[str, list[str]]:
-    declared = model.outputs[i].quantity
+    """The measured quantity: the one asked for, else the output channel's; never assumed.
+
+    None at all, or one that contradicts the channel's declared quantity or its unit
+    (:data:`UNIT_QUANTITY`), is an input-data error.
+    """
+    ch = model.outputs[i]
+    declared = ch.quantity if ch.quantity in SDOF_QUANTITIES else None
+    by_unit = UNIT_QUANTITY.get(ch.unit.replace(" ", ""))
     if quantity is None:
-        if declared in SDOF_QUANTITIES:
-            return declared, []
-        return "displacement", [
-            f"output '{model.outputs[i].name}' has quantity '{declared}': displacement assumed"
-        ]
+        if declared is None:
+            guess = by_unit or "displacement|velocity|acceleration"
+            raise InputDataError(
+                f"output '{ch.name}' (unit '{ch.unit}') has quantity '{ch.quantity}': the SDOF "
+                "template needs to know whether it is a displacement, velocity or acceleration",
+                hint=f"give --quantity {guess}, or quantity: {guess} for output '{ch.name}' "
+                "in the config's system.outputs",
+            )
+        quantity = declared
     if quantity not in SDOF_QUANTITIES:
         raise InputDataError(
             f"SDOF template quantity '{quantity}' is not one of {', '.join(SDOF_QUANTITIES)}"
         )
-    if declared in SDOF_QUANTITIES and declared != quantity:
+    if declared is not None and declared != quantity:
         raise InputDataError(
-            f"the model's output '{model.outputs[i].name}' measures {declared}, but the SDOF "
+            f"the model's output '{ch.name}' measures {declared}, but the SDOF "
             f"template was asked for {quantity}",
             hint=f"use quantity '{declared}' or a model of a {quantity} measurement",
+        )
+    if by_unit is not None and by_unit != quantity:
+        raise InputDataError(
+            f"the model's output '{ch.name}' is in {ch.unit} ({by_unit}), but the SDOF "
+            f"template was asked for {quantity}",
+            hint=f"use quantity '{by_unit}', or correct the unit of output '{ch.name}'",
         )
     return quantity, []
 
@@ -203,8 +233,8 @@ def sdof_from_model(
         Discrete model (polynomial or state space) from a force to a displacement, velocity
         or acceleration, sampled with a zero-order hold.
     quantity : {"displacement", "velocity", "acceleration"}, optional
-        The measured quantity; default the output channel's quantity (displacement when the
-        channel does not say).
+        The measured quantity; default the output channel's quantity (an input-data error
+        when the channel does not say: nothing is assumed).
     method : {"model", "frf-reading"}, optional
         Exact pole/gain map, or the graphical reading of the model's FRF (module docstring).
     input, output : int, optional
@@ -222,8 +252,8 @@ def sdof_from_model(
     Raises
     ------
     InputDataError
-        The template quantity contradicts the model's output quantity, an unknown quantity or
-        method, or a channel index out of range.
+        The template quantity contradicts the model's output quantity or unit, no quantity is
+        known, an unknown quantity or method, or a channel index out of range.
     EstimationError
         No complex pole pair, or an acceleration model without direct feedthrough.
     """
@@ -292,14 +322,81 @@ def sdof_from_model(
     return out
 
 
+def _value_flag(name: str, v: float) -> str | None:
+    """The check line of a non-physical m, k or c; None for a positive, finite value."""
+    what = {"m": "mass", "k": "stiffness", "c": "damping"}[name]
+    if not np.isfinite(v):
+        return f"{what} {name} is not finite: the reading failed, flagged"
+    if v <= 0:
+        return f"{what} {name} = {v:.4g} <= 0: not physical, flagged"
+    return None
+
+
+def nonphysical(params: PhysicalParameters) -> dict[str, str]:
+    """The SDOF parameters that physics rules out, each with the reason.
+
+    Parameters
+    ----------
+    params : PhysicalParameters
+        An SDOF result (:func:`sdof_from_model` or a frf reading).
+
+    Returns
+    -------
+    dict
+        ``name -> reason`` (e.g. ``"m = -4.251 <= 0"``) for each of :data:`POSITIVE_SDOF`
+        whose value is not finite or not positive; withheld values (None) are skipped.
+    """
+    bad = {}
+    for name in POSITIVE_SDOF:
+        v = params.parameters.get(name, {}).get("value")
+        if v is None:
+            continue
+        if not np.isfinite(v):
+            bad[name] = f"{name} is not finite"
+        elif v <= 0:
+            bad[name] = f"{name} = {v:.4g} <= 0"
+    return bad
+
+
+def withhold_nonphysical(params: PhysicalParameters) -> list[str]:
+    """Withhold each non-physical SDOF parameter (value, interval and std set to None).
+
+    Parameters
+    ----------
+    params : PhysicalParameters
+        Changed in place: the values of :func:`nonphysical` become None, their "flagged"
+        check lines are replaced by one note that gives the value and the reason.
+
+    Returns
+    -------
+    list of str
+        The names withheld.
+    """
+    bad = nonphysical(params)
+    if not bad:
+        return []
+    flags = set()
+    for name in bad:
+        p = params.parameters[name]
+        if name in ("m", "k", "c"):
+            flags.add(_value_flag(name, p["value"]))
+        p.update(value=None, ci95=None, std=None)
+    params.checks = [c for c in params.checks if c not in flags]
+    params.checks.append(
+        f"withheld as not physical ({params.parameters[next(iter(bad))]['method']}): "
+        + ", ".join(bad.values())
+    )
+    return list(bad)
+
+
 def _sdof_checks(out, model, p0, n_poles, j, no_cov) -> list[str]:
     checks = []
-    for name, what in (("m", "mass"), ("k", "stiffness"), ("c", "damping")):
+    for name in ("m", "k", "c"):
+        what = {"m": "mass", "k": "stiffness", "c": "damping"}[name]
         v = out.value(name)
-        if not np.isfinite(v):
-            checks.append(f"{what} {name} is not finite: the reading failed, flagged")
-        elif v <= 0:
-            checks.append(f"{what} {name} = {v:.4g} <= 0: not physical, flagged")
+        flag = _value_flag(name, v)
+        if flag is not None:
+            checks.append(flag)
         else:
             ci = out.parameters[name]["ci95"]
             if ci is not None and ci[0] <= 0:
@@ -331,8 +428,10 @@ __all__ = [
     "bootstrap_intervals",
     "damping_from_peak_ratio",
     "linear_template_from_data",
+    "nonphysical",
     "parse_template",
     "rigid_stage_from_data",
     "sdof_from_model",
     "stiffness_from_static_db",
+    "withhold_nonphysical",
 ]

@@ -15,9 +15,14 @@ Outputs of one run (all written atomically and together: a failure leaves none o
 Per channel pair the summary reports the model's peak (refined between grid points by bounded
 minimisation on the model itself), its DC gain (the response at 0 Hz), its modes (complex pole
 pairs ``z``, ``s = ln(z) / ts``, ``fn = |s| / 2 pi``, ``zeta = -Re(s) / |s|``) and band method;
-for the data estimate its peak (over the coherent bands when there are any), the coherent bands
-of the pair's output (multiple coherence above ``bode.coherence_threshold`` over at least
-``bode.coherence_min_points`` consecutive frequencies) and its band method.
+for the data estimate its peak where one is resolved (:func:`sysdiag.frequency.peaks.data_peak`;
+otherwise ``peak_note`` says why, and a warning), the coherent bands of the pair's output
+(multiple coherence above ``bode.coherence_threshold`` over at least
+``bode.coherence_min_points`` consecutive frequencies), its band method, resolution, segment
+length or lag (``setting_from``: given, record or modes) and per mode the predicted leakage
+bias of its peak (:mod:`sysdiag.frequency.resolution`). The model's modes between the frequency
+of one record and Nyquist set the default segment length or lag; a mode whose peak the
+estimate smooths down by more than ``PEAK_BIAS_WARN_DB`` is a warning.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ from sysdiag.frequency import (
 )
 from sysdiag.frequency.config import BodeConfig
 from sysdiag.frequency.peaks import data_peak, model_dc_gain, model_modes, model_peak
+from sysdiag.frequency.resolution import PEAK_BIAS_WARN_DB, mode_resolution
 from sysdiag.model.types import Model
 from sysdiag.plotting.common import FORMATS as PLOT_FORMATS
 
@@ -82,8 +88,11 @@ def check_channels(model: Model, data: IOData, path) -> list[str]:
     return []
 
 
-def data_estimate(datas: list[IOData], bcfg: BodeConfig, grid: np.ndarray) -> FrequencyResponse:
-    """The configured non-parametric estimate from the datasets (averaged together)."""
+def data_estimate(
+    datas: list[IOData], bcfg: BodeConfig, grid: np.ndarray, bandwidths_hz=()
+) -> FrequencyResponse:
+    """The configured non-parametric estimate from the datasets (averaged together); the
+    default segment length or lag resolves the half-power bandwidths ``bandwidths_hz``."""
     if bcfg.method == "periodic":
         if bcfg.period_samples is None:
             raise ConfigError(
@@ -109,7 +118,41 @@ def data_estimate(datas: list[IOData], bcfg: BodeConfig, grid: np.ndarray) -> Fr
         lag=bcfg.lag,
         freq_hz=grid[grid <= nyq] if bcfg.method == "spa" else None,
         confidence=bcfg.confidence,
+        bandwidths_hz=bandwidths_hz,
     )
+
+
+def model_mode_list(model: Model) -> list[tuple[float, float]]:
+    """``(fn_hz, zeta)`` of the modes of every channel pair, each once, by frequency."""
+    modes = {
+        (round(m.fn_hz, 12), round(m.zeta, 12))
+        for i in range(model.n_outputs)
+        for j in range(model.n_inputs)
+        for m in model_modes(model, i, j)
+    }
+    return sorted(modes)
+
+
+def resolution_warnings(dfr: FrequencyResponse, modes) -> list[str]:
+    """A warning per mode whose peak the estimate smooths down by more than
+    :data:`PEAK_BIAS_WARN_DB` (:func:`sysdiag.frequency.resolution.mode_resolution`)."""
+    setting = {"spa": "bode.lag", "etfe": "bode.smoothing"}.get(dfr.method, "bode.nperseg")
+    if dfr.info.get("setting_from") == "given":
+        fix = f"leave {setting} to its default (chosen from the modes) or record longer"
+    else:
+        fix = "record longer or average more records"
+    res = dfr.info.get("resolution_hz")
+    out = []
+    for r in mode_resolution(dfr.method, dfr.info, dfr.ts, dfr.freq_hz, modes):
+        bias = r["peak_bias_db"]
+        if bias is None or abs(bias) <= PEAK_BIAS_WARN_DB:
+            continue
+        out.append(
+            f"the {dfr.method} estimate's resolution ({res:.3g} Hz) is too coarse for the mode at "
+            f"{r['fn_hz']:.4g} Hz (half-power bandwidth {r['half_power_bandwidth_hz']:.3g} Hz): "
+            f"its peak is smoothed down by about {-bias:.1f} dB; {fix}"
+        )
+    return out
 
 
 def plot_paths(plot_dir, model: Model, fmt: str = "png") -> list[tuple[int, int, Path]]:
@@ -186,17 +229,24 @@ def _pair_summary(model, fr, dfr, i, j, bands, reason) -> dict:
         },
     }
     if dfr is not None:
-        f_d, db_d = data_peak(dfr, i, j, bands)
+        has_coherence = dfr.coherence is not None or dfr.multiple_coherence is not None
+        f_d, db_d, note = data_peak(dfr, i, j, bands if has_coherence else None)
+        modes = [(m.fn_hz, m.zeta) for m in model_modes(model, i, j)]
         summary["data"] = {
             "method": dfr.method,
             "peak_hz": f_d,
             "peak_db": db_d,
+            "peak_note": note,
             "coherent_bands": bands,
             "no_coherent_band": reason,
             "band_method": dfr.band_method or "none",
             "confidence": dfr.confidence,
             "n_averages": dfr.n_averages,
             "resolution_hz": dfr.info.get("resolution_hz"),
+            "nperseg": dfr.info.get("nperseg"),
+            "lag": dfr.info.get("lag"),
+            "setting_from": dfr.info.get("setting_from"),
+            "modes": mode_resolution(dfr.method, dfr.info, dfr.ts, dfr.freq_hz, modes),
         }
     return summary
 
@@ -275,7 +325,17 @@ def run_bode(
     grid = frequency_grid(model.ts, bcfg.n_points, bcfg.scale, bcfg.f_min, bcfg.f_max)
     band = None if bcfg.band == "none" else bcfg.band
     fr = model_frequency_response(model, grid, band, bcfg.n_mc, bcfg.seed, bcfg.confidence)
-    dfr = data_estimate(datas, bcfg, grid) if datas else None
+    modes = model_mode_list(model)
+    dfr = None
+    if datas:
+        # Modes between the frequency of one whole record and Nyquist set the default resolution.
+        ts_d = min(d.ts for d in datas)
+        f_lo = 1.0 / (min(d.n_samples for d in datas) * ts_d)
+        bw = [2 * zeta * fn for fn, zeta in modes if f_lo <= fn <= 0.5 / ts_d]
+        dfr = data_estimate(datas, bcfg, grid, bw)
+        # Simulated datasets hold their input (ZOH); extract-params reads the frf by it.
+        dfr.info["zoh_inputs"] = all("simulation" in d.meta for d in datas)
+        warnings += resolution_warnings(dfr, modes)
     pairs: dict[str, dict] = {}
     bands_of: dict[int, list] = {}
     for i in range(model.n_outputs):
@@ -288,6 +348,9 @@ def run_bode(
         for j in range(model.n_inputs):
             key = f"{fr.outputs[i]}/{fr.inputs[j]}"
             pairs[key] = _pair_summary(model, fr, dfr, i, j, bands, reason)
+            note = pairs[key].get("data", {}).get("peak_note")
+            if note is not None and reason is None:
+                warnings.append(f"{key}: {note}")
     inputs = [model_path, *data_paths]
     envelope = make_envelope("frf", inputs, {"bode": dump_section(bcfg)}, seed=bcfg.seed)
     files = _write_outputs(out_path, fr, dfr, envelope, plots, model, bands_of, bcfg)

@@ -15,8 +15,8 @@ Choices written down here: a frf's band is ``extract_params.band_hz``, else the 
 coherent runs of a data estimate (the incoherent H1 dip at a lightly damped resonance stays
 inside; none is exit 3), else all of a model's response. LSCF intervals are ``value +/- 1.96
 spread`` over the stable orders (a stability measure, not a sampling interval); a frf reading's
-are the 2.5 / 97.5 percentiles of ``n_boot`` readings of the frf redrawn from its random-error
-band. The truth (``acquire.plant``) is the SDOF plant's m, k, c with fn, zeta derived, or the
+are the 2.5 / 97.5 percentiles of ``n_boot`` readings drawn from the random error of its
+resonance fit and static level or mass line (:mod:`sysdiag.params.frf_measured`). The truth (``acquire.plant``) is the SDOF plant's m, k, c with fn, zeta derived, or the
 modal analysis of the plant discretised at the model's sample time
 (:mod:`sysdiag.params.truth`); the modal results are :mod:`sysdiag.params.modal`'s.
 
@@ -29,6 +29,7 @@ unit, ci95, std, method}``), ``checks``, ``info`` and, as they apply, ``frf_read
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
@@ -48,6 +49,7 @@ from sysdiag.data import Channel
 from sysdiag.errors import ConfigError, EstimationError, InputDataError, SysdiagError, UsageError
 from sysdiag.params.frf_measured import frf_band, frf_quantity, frf_sdof_parameters, with_path
 from sysdiag.params.result import PhysicalParameters
+from sysdiag.params.sdof import nonphysical, withhold_nonphysical
 from sysdiag.params.truth import plant_modal, sdof_comparison
 
 TEMPLATES_BY_KIND = {
@@ -112,6 +114,7 @@ def _model_result(model, ep, path, cfg) -> dict:
         res["truth_modal"] = plant_modal(cfg.acquire.plant, model, model.ts)
         return res
     require_mode(report, f"{model.outputs[ep.output].name}/{model.inputs[ep.input].name}", path)
+    model = _with_config_quantity(model, ep.output, cfg, path)
     methods = ["model", "frf-reading"] if ep.method == "both" else [ep.method]
     found = {}
     for method in methods:
@@ -121,13 +124,56 @@ def _model_result(model, ep, path, cfg) -> dict:
             )
         except SysdiagError as exc:
             raise with_path(exc, path) from exc
+    _require_physical(found[methods[0]], path)
+    for method in methods[1:]:
+        withhold_nonphysical(found[method])
     res["primary"] = found[methods[0]]
     res["frf_reading"] = found.get("frf-reading")
     res["quantity"] = res["primary"].info["quantity"]
     return res
 
 
+def _with_config_quantity(model, i: int, cfg, path):
+    """The model with its output's quantity from the config's ``system.outputs`` when the
+    model does not say (a channel of the same name); a contradiction is exit 2."""
+    ch = model.outputs[i]
+    spec = next((c for c in cfg.system.outputs if c.name == ch.name), None)
+    if spec is None or spec.quantity == "other" or spec.quantity == ch.quantity:
+        return model
+    if ch.quantity != "other":
+        raise InputDataError(
+            f"{path}: the model's output '{ch.name}' measures {ch.quantity}, the config's "
+            f"system.outputs says {spec.quantity}",
+            hint=f"correct the quantity of output '{ch.name}' in the config's system.outputs",
+        )
+    outputs = list(model.outputs)
+    outputs[i] = replace(ch, quantity=spec.quantity)
+    return replace(model, outputs=outputs)
+
+
+def _require_physical(params: PhysicalParameters, path) -> None:
+    """Exit 3 when the result's m, k, c, fn or zeta is not finite or not positive."""
+    bad = nonphysical(params)
+    if bad:
+        method = params.parameters[next(iter(bad))]["method"]
+        raise EstimationError(
+            f"{path}: not a physical spring-mass-damper by the {method}: {', '.join(bad.values())}",
+            hint=f"check that the output measures {params.info.get('quantity')} (--quantity) "
+            "and that the channel pair has a stable, underdamped mode",
+        )
+
+
 # --- frf inputs ---------------------------------------------------------------------------------
+
+
+def _smoothing(fr):
+    """The smoothing of a data estimate (its lag kernel from the frf's settings) for LSCF to
+    undo; None for a model's response or an estimate without one (periodic)."""
+    from sysdiag.frequency.resolution import estimate_lag_kernel
+    from sysdiag.modal.lsfd import Smoothing
+
+    kernel = estimate_lag_kernel(fr.method, fr.info) if fr.ts else None
+    return None if kernel is None else Smoothing(kernel, float(fr.ts))
 
 
 def _frf_result(fr, ep, path, cfg) -> dict:
@@ -147,11 +193,16 @@ def _frf_result(fr, ep, path, cfg) -> dict:
             )
         res["quantity"] = frf_quantity(fr, ep, cfg, path)
         res["primary"] = frf_sdof_parameters(fr, ep, sel, res["quantity"])
+        _require_physical(res["primary"], path)
         res["frf_reading"] = res["primary"]
         return res
     try:
         lscf = lscf_fit(
-            fr.freq_hz, fr.response, band=band, orders=range(ep.orders[0], ep.orders[1] + 1)
+            fr.freq_hz,
+            fr.response,
+            band=band,
+            orders=range(ep.orders[0], ep.orders[1] + 1),
+            smoothing=_smoothing(fr),
         )
     except SysdiagError as exc:
         raise with_path(exc, path) from exc
@@ -308,10 +359,13 @@ def run_extract_params(
     Raises
     ------
     UsageError
-        Wrong artifact kind, a template that does not fit the input, a quantity that
-        contradicts the input's output channel, bad output paths (exit 2).
+        Wrong artifact kind, a template that does not fit the input, a quantity that is
+        unknown or contradicts the input's output channel (its quantity or unit, or the
+        config's ``system.outputs``), bad output paths (exit 2).
     EstimationError
-        No oscillatory mode for m, k, c, no coherent band or no stable LSCF mode (exit 3).
+        No oscillatory mode for m, k, c, no coherent band or no stable LSCF mode, or an SDOF
+        result (the first method asked for) with m, k, c, fn or zeta not positive and finite
+        (exit 3; a side-by-side frf reading withholds such values, with a note).
     """
     out = check_output_file(out_path, JSON_SUFFIXES, "a params artifact")
     pdir = None if plot_dir is None else check_plot_folder(plot_dir)

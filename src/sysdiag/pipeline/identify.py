@@ -16,6 +16,7 @@ from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.model_io import export_mat, write_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
+from sysdiag.errors import EstimationError
 from sysdiag.identify.config import GridConfig
 from sysdiag.identify.registry import fit
 
@@ -63,6 +64,12 @@ def run_identify(
     -------
     dict
         ``model``, ``summary`` (JSON-ready), ``grid`` rows, ``warnings``.
+
+    Raises
+    ------
+    EstimationError
+        The estimator failed, or a PEM estimate stopped without converging and
+        ``identify.allow_unconverged`` is false (exit 3; no file is written).
     """
     check_output_file(out_path, JSON_SUFFIXES, "a model")
     if export_path is not None:
@@ -84,6 +91,7 @@ def run_identify(
     with threadpool_limits(limits=max(1, int(threads)), user_api="blas"):
         result = fit(datas, icfg, progress=progress)
     model = result.model
+    _check_converged(model, icfg.allow_unconverged)
     model.info["blas_threads"] = int(threads)
     if delays is not None:
         model.info["estimated_delays"] = delays
@@ -100,6 +108,33 @@ def run_identify(
     if result.grid is not None:
         summary["grid"] = result.grid
     return {"model": model, "summary": summary, "grid": result.grid, "warnings": warnings}
+
+
+def _check_converged(model, allow: bool) -> None:
+    """Exit 3 for an iterative estimate that stopped without converging, unless allowed.
+
+    Closed-form estimators (ARX, IV, subspace, recursive) have nothing to converge. With
+    ``allow`` the model is kept and ``info["allowed_unconverged"]`` says so.
+    """
+    if model.info.get("converged", True):
+        return
+    if allow:
+        model.info["allowed_unconverged"] = True
+        return
+    fits = model.fit.get("fit_percent") or []
+    per = model.info.get("per_output") or [model.info]
+    where = "; ".join(
+        f"output {model.outputs[i].name}: {p.get('stop_reason')}, "
+        f"{p.get('iterations')} iteration(s)"
+        + (f", fit {fits[i]:.1f} %" if i < len(fits) and fits[i] is not None else "")
+        for i, p in enumerate(per)
+        if not p.get("converged", True)
+    )
+    raise EstimationError(
+        f"{str(model.info.get('method', model.structure)).upper()} did not converge ({where})",
+        hint="raise identify.max_iter, try another identify.init or lower orders; "
+        "--allow-unconverged keeps the estimate",
+    )
 
 
 def _write_trajectory(path, trajectory, model, inputs, section) -> None:

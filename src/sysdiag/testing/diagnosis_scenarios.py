@@ -3,7 +3,9 @@
 The nozzle of configs/nozzle.yaml (the ICCMS 2012 paper's spring-mass-damper, ``m = 2`` kg,
 ``k = 6000`` N/m, ``c = 5`` N s/m, a random force of 10 N std, an accelerometer at 30 dB SNR,
 500 Hz) and the twin rotor of configs/trms.yaml (the Proc IMechE 2002 paper's fourth-order
-model, eq. 11, PRBS at 0.2 V, ARMAX noise at 20 dB, 300 samples). Every run draws a new input
+model, eq. 11, PRBS at 0.2 V, ARMAX noise at 20 dB, 300 samples; and its 30 s 3211 and doublet
+validation records, designed inputs with long constant stretches, with a new start, amplitude
+and clock or width each run). Every run draws a new input
 and noise realisation; by default it also identifies a new baseline (OE ``nb=3, nf=2, nk=0``
 for the nozzle, ARMAX(4,4,1,1) for the twin rotor) on its own healthy record, so that the rates
 are those of the method and not of one lucky or unlucky baseline (``fixed_baseline=True``
@@ -18,6 +20,7 @@ and its names and defaults may change with the tests.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -56,6 +59,14 @@ TRMS_IDENTIFY = IdentifyConfig(structure="armax", na=4, nb=4, nc=1, nk=1)
 TRMS_CHANNELS = ([Channel("main_rotor", "V", "voltage", "input")],
                  [Channel("pitch", "rad", "angle", "output")])  # fmt: skip
 TRMS_FAULT = [{"kind": "actuator_gain", "change": -0.05, "at": 0}]
+#: The twin rotor's designed validation inputs (configs/trms.yaml: a 3211 of 1 s clock and a
+#: doublet of 2 s half-width, 0.2 V from t = 2 s, 30 s records); each run draws its start,
+#: amplitude and clock or width uniformly from these ranges.
+TRMS_DESIGNED_DURATION = 30.0
+TRMS_DESIGN_START, TRMS_DESIGN_AMPLITUDE = (1.0, 5.0), (0.15, 0.25)
+TRMS_3211_CLOCK, TRMS_DOUBLET_WIDTH = (0.8, 1.2), (1.5, 2.5)
+#: Scenario name -> designed input of the healthy twin-rotor records.
+TRMS_DESIGNED = {"healthy 3211": "3211", "healthy doublet": "doublet"}
 #: Seed offsets: baselines, diagnosed records, noise (distinct streams).
 BASELINE_SEED, RECORD_SEED, NOISE_SEED = 100_000, 200_000, 1_000_000
 
@@ -78,6 +89,25 @@ def trms_record(seed: int, faults=None) -> IOData:
     from sysdiag.signals.generate import generate
 
     u = generate(TRMS_PRBS, TRMS_TS, TRMS_DURATION, seed)
+    sim = simulate(TRMS_PLANT, u, TRMS_TS, noise=TRMS_NOISE, faults=faults,
+                   seed=seed + NOISE_SEED)  # fmt: skip
+    return IOData(u, sim.y, TRMS_TS, *TRMS_CHANNELS)
+
+
+def trms_designed_record(seed: int, faults=None, design: str = "3211") -> IOData:
+    """A 30 s twin-rotor record with a 3211 or doublet input of new timing and amplitude
+    (``TRMS_DESIGN_*``) and new noise."""
+    from sysdiag.plants.simulate import simulate
+    from sysdiag.signals.generate import generate
+
+    rng = np.random.default_rng(seed)
+    start, amplitude = rng.uniform(*TRMS_DESIGN_START), rng.uniform(*TRMS_DESIGN_AMPLITUDE)
+    if design == "3211":
+        sig = {"type": "3211", "clock_period": rng.uniform(*TRMS_3211_CLOCK)}
+    else:
+        sig = {"type": "doublet", "width": rng.uniform(*TRMS_DOUBLET_WIDTH)}
+    sig.update(amplitude=amplitude, start=start)
+    u = generate(sig, TRMS_TS, TRMS_DESIGNED_DURATION, seed)
     sim = simulate(TRMS_PLANT, u, TRMS_TS, noise=TRMS_NOISE, faults=faults,
                    seed=seed + NOISE_SEED)  # fmt: skip
     return IOData(u, sim.y, TRMS_TS, *TRMS_CHANNELS)
@@ -131,7 +161,9 @@ def run_scenario(system: str, name: str, runs: int, cfg: DiagnoseConfig | None =
     ----------
     system : {"nozzle", "trms"}
     name : str
-        A key of ``NOZZLE_SCENARIOS``, or ``"healthy"`` / ``"actuator gain -5 %"`` (trms).
+        A key of ``NOZZLE_SCENARIOS``, or ``"healthy"`` / ``"actuator gain -5 %"`` (trms, PRBS
+        records) or a key of ``TRMS_DESIGNED`` (healthy 3211 or doublet records, the baseline
+        still from its own PRBS record).
     runs : int
     cfg : DiagnoseConfig, optional
     seed : int
@@ -143,6 +175,9 @@ def run_scenario(system: str, name: str, runs: int, cfg: DiagnoseConfig | None =
     if system == "nozzle":
         faults, kind, true = NOZZLE_SCENARIOS[name]
         make = nozzle_record
+    elif name in TRMS_DESIGNED:
+        faults, kind, true = None, None, None
+        make = partial(trms_designed_record, design=TRMS_DESIGNED[name])
     else:
         faults, kind, true = (TRMS_FAULT, "sensor_or_actuator_gain", -5.0) if name != "healthy" \
             else (None, None, None)  # fmt: skip

@@ -23,10 +23,12 @@ Stopping and outcome
   ``J`` has full rank) is
   below ``tol``, or an almost undamped step (lambda <= ``LM_UNDAMPED``) changed the loss by less
   than ``tol`` relative, or no decrease is possible any more while the expected improvement is
-  below ``NUMERICAL_FLOOR`` (a minimum to machine precision);
+  below ``NUMERICAL_FLOOR`` or the loss is rounding (``ROUNDING_LOSS`` of the output's sum of
+  squares: noise-free data fitted exactly) -- a minimum to machine precision;
 * ``max_iter`` reached while the loss still decreased, or the search stalled after having
   decreased the loss: the model is returned with ``info["converged"] = False`` and a message in
-  ``info["warnings"]`` -- the caller decides what to do with it;
+  ``info["warnings"]`` -- the caller decides what to do with it (``sysdiag identify``: exit 3
+  unless ``identify.allow_unconverged``);
 * :class:`~sysdiag.errors.EstimationError` (exit 3): a non-finite loss at the start, no
   decrease at all from the start point while the optimality test fails, or a numerically
   singular Jacobian at the estimate (parameters not identifiable: no excitation, too high
@@ -77,6 +79,10 @@ LM_DOWN = 0.1
 LM_UNDAMPED = 1e-2
 #: Expected relative improvement regarded as zero when no step decreases the loss any more.
 NUMERICAL_FLOOR = 1e-9
+#: Loss relative to the output's sum of squares at which the errors are rounding (noise-free
+#: data fitted exactly: ``(1000 eps)^2``); there no step can decrease it and the expected
+#: improvement, relative to a loss of rounding errors, means nothing.
+ROUNDING_LOSS = (1e3 * np.finfo(float).eps) ** 2
 #: BLAS threads during a fit: the tall-skinny QR factorisations and dot products gain nothing
 #: from threads, and oversubscribed BLAS threads slow them down up to tenfold.
 BLAS_THREADS = 1
@@ -244,6 +250,7 @@ def minimize(
             hint="check the data for NaN/inf values and for a diverging initial model",
         )
     history, lam, it, warnings = [sse / n], LM_LAMBDA0, 0, []
+    y_ss = math.fsum(float(np.dot(y, y)) for _, y in records)
     converged, reason, n_stab = False, "", int(changed)
     while True:
         r, qte = _factor(polys, records, evals)
@@ -274,7 +281,7 @@ def minimize(
                 break
             lam *= LM_UP
         if not accepted:
-            if expected < NUMERICAL_FLOOR:
+            if expected < NUMERICAL_FLOOR or sse <= ROUNDING_LOSS * y_ss:
                 converged, reason = True, "no further decrease at machine precision"
             elif it == 0:
                 raise EstimationError(

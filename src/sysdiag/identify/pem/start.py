@@ -5,8 +5,9 @@ basin at low SNR, so each structure has a consistent initialiser:
 
 * ``"smb"`` -- Steiglitz-McBride iterations for ``B/F`` (OE; the instrumental-variable
   variant, SRIV, for BJ and for the ``B/A`` part of ARMAX, which stays consistent under coloured
-  noise); several inputs are handled by back-fitting (each input refitted on the output minus
-  the others' current contributions).
+  noise); several inputs by back-fitting (each input refitted on the output minus the others'
+  current contributions) or by one joint fit with a common denominator, whichever leaves the
+  smaller output error (:func:`transfer_start`).
 * ``"hannan_rissanen"`` -- ARMAX: a long ARX model estimates the innovations ``e``, then one
   least-squares fit of ``A y = B u + C e`` on the lagged estimated innovations.
 * ``"iv"`` -- instrumental variables with instruments simulated from an ARX fit (the second
@@ -279,7 +280,14 @@ def _split(th: np.ndarray, sizes) -> list[np.ndarray]:
 
 
 def transfer_start(records, orders: PolyOrders, instrumental: bool) -> tuple[list, list]:
-    """``B_j, F_j`` of every input by Steiglitz-McBride, back-fitted over several inputs.
+    """``B_j, F_j`` of every input by Steiglitz-McBride over several inputs.
+
+    Two candidates when the inputs share one ``nf``: back-fitting (:func:`_backfit`, right
+    when the ``F_j`` differ) and one joint fit with a common denominator ``F_j = F`` (right
+    for any plant with one set of modes, e.g. a state-space MIMO plant, where back-fitting
+    treats the other inputs' coloured responses as noise and plain Steiglitz-McBride is then
+    biased: the search from it stalled far from the minimum). The candidate with the smaller
+    output-error sum of squares is the start.
 
     Parameters
     ----------
@@ -295,6 +303,30 @@ def transfer_start(records, orders: PolyOrders, instrumental: bool) -> tuple[lis
     B, F : list of ndarray
         One per input (``F_j`` stable).
     """
+    bs, fs = _backfit(records, orders, instrumental)
+    nu, nf = orders.n_inputs, orders.nf[0]
+    if nu == 1 or nf == 0 or len(set(orders.nf)) > 1 or not all(orders.nb):
+        return bs, fs
+    best, best_sse = (bs, fs), _output_sse(records, bs, fs, orders)
+    # SRIV's joint fit can land in a worse basin than the plain one: both are candidates.
+    for iv in sorted({instrumental, False}, reverse=True):
+        jb, jf = steiglitz_mcbride(records, range(nu), orders.nb, nf, orders.nk, instrumental=iv)
+        joint = (jb, [jf.copy() for _ in range(nu)])
+        sse = _output_sse(records, *joint, orders)
+        if sse < best_sse:
+            best, best_sse = joint, sse
+    return best
+
+
+def _output_sse(records, bs, fs, orders: PolyOrders) -> float:
+    """``sum ||y - sum_j B_j/F_j u_j||^2`` over the records (inf when not finite)."""
+    with np.errstate(all="ignore"):
+        sse = sum(float(np.dot(v, v)) for v in _residuals(records, np.ones(1), bs, fs, orders))
+    return sse if np.isfinite(sse) else np.inf
+
+
+def _backfit(records, orders: PolyOrders, instrumental: bool) -> tuple[list, list]:
+    """Each input's ``B_j/F_j`` refitted on the output minus the others' current responses."""
     nu = orders.n_inputs
     ws = [[np.zeros_like(y) for _, y in records] for _ in range(nu)]
     bs, fs = [np.zeros(n) for n in orders.nb], [_unit(n) for n in orders.nf]
