@@ -97,3 +97,18 @@ def test_large_acquire_stopped_at_ten_moments(tmp_path, sig):
         r = _stop_at(cmd, tmp_path, sig, float(moment))
         assert r.returncode == EXIT_CODES[sig], r.stderr
         assert os.listdir(tmp_path) == [], f"left behind at {moment:.2f} s"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_long_identify_stopped_at_ten_moments(tmp_path, long_record, sig):
+    data = tmp_path / "data.h5"
+    os.link(long_record, data)
+    cmd = _command(
+        "identify", data, "--structure", "oe", "--nb", "2", "--nf", "2", "--nk", "1",
+        "-o", "model.json", "--export", "model.mat", "-q",
+    )  # fmt: skip
+    for moment in np.random.default_rng(200 + int(sig)).uniform(*MOMENT_RANGE, size=LARGE_MOMENTS):
+        r = _stop_at(cmd, tmp_path, sig, float(moment))
+        assert r.returncode == EXIT_CODES[sig], r.stderr
+        assert sorted(os.listdir(tmp_path)) == ["data.h5"], f"left behind at {moment:.2f} s"
