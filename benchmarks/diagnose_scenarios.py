@@ -51,8 +51,9 @@ def _pct(k: int, n: int) -> str:
 
 def _row(system, rates, target, seconds):
     det = _pct(rates.detected, rates.runs)
-    iso = _pct(rates.isolated, rates.runs) if rates.name != "healthy" else "-"
-    cov = _pct(rates.covered, rates.runs) if rates.name != "healthy" else "-"
+    healthy = rates.name.startswith("healthy")
+    iso = "-" if healthy else _pct(rates.isolated, rates.runs)
+    cov = "-" if healthy else _pct(rates.covered, rates.runs)
     alarms = ", ".join(f"{k} {v}" for k, v in sorted(rates.alarms.items())) or "-"
     print(f"| {system} | {rates.name} | {det} | {iso} | {cov} | {alarms} | {target} "
           f"| {seconds:.0f} |")  # fmt: skip

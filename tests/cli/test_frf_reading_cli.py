@@ -56,23 +56,23 @@ def test_reading_of_the_model_covers_the_truth(sysdiag, rig, tmp_path, variant):
     r = sysdiag("extract-params", model, "-c", cfg, "-o", tmp_path / "p.json", "--json")
     assert r.code == 0, r.err
     reading = json.loads(r.out)["frf_reading"]
-    assert "continuous equivalent" in reading["readings"]["hold"]
     for name, truth in TRUTH.items():
         lo, hi = reading["parameters"][name]["ci95"]
         assert lo <= truth <= hi, (name, reading["parameters"][name])
+    assert "continuous equivalent" in reading["readings"]["hold"]
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_reading_of_a_measured_frf_removes_hold_and_leakage(sysdiag, rig, tmp_path, variant):
     cfg, _, frf = rig[variant]
-    header = frf.read_text().splitlines()[2]
-    assert json.loads(header.split(":", 1)[1])["info"]["zoh_inputs"] is True
     r = sysdiag("extract-params", frf, "-c", cfg, "-o", tmp_path / "p.json", "--json")
     assert r.code == 0, r.err
     payload = json.loads(r.out)
-    fit = payload["frf_reading"]["readings"]["resonance_fit"]
-    assert fit["hold"] == "zero-order hold removed" and fit["estimator"].startswith("Welch")
     for name, tol in MEASURED_TOL.items():
         p = payload["parameters"][name]
         assert abs(p["value"] / TRUTH[name] - 1) < tol, (name, p)
         assert p["ci95"][0] < p["value"] < p["ci95"][1], (name, p)
+    fit = payload["frf_reading"]["readings"]["resonance_fit"]
+    assert fit["hold"] == "zero-order hold removed" and fit["estimator"].startswith("Welch")
+    header = frf.read_text().splitlines()[2]  # bode recorded that the input was held
+    assert json.loads(header.split(":", 1)[1])["info"]["zoh_inputs"] is True

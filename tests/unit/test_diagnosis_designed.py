@@ -3,9 +3,9 @@
 Issue 11, item 8: the twin rotor's healthy 3211 validation record raised a GLR alarm. The GLR
 threshold's tail law was too light (``h exp(-h)`` where the scan over two free times has
 ``h^2 exp(-h)``): on records of 146 and 296 samples it allowed 0.39 % false alarms at a
-nominal 0.20 % (now 0.23-0.26 %). The sample run's record itself is a rare noise draw: the plant's own
-innovations on it give GLR 15.0 (p = 1e-4 in 20 000 white records), so a correct test flags
-it; the rate over records is what must hold.
+nominal 0.20 % (now 0.23-0.26 %). The sample run's record itself is a rare noise draw: the
+plant's own innovations on it give GLR 15.0 (p = 1e-4 in 20 000 white records), so a correct
+test flags it; the rate over records is what must hold.
 
 The tests: the GLR threshold against simulated white records (the truth of its null), and the
 false-alarm rate of whole diagnoses (a new 3211 / doublet timing and amplitude, new noise and a

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from sysdiag.errors import ConfigError, EstimationError, InputDataError, SysdiagError
 from sysdiag.model.delta import Z95
@@ -49,6 +50,8 @@ MAX_FAILED_DRAWS = 0.5
 RANDOM_BANDS = ("random_error", "periodic")
 #: The few-average factor of a Welch level's variance is held at its value below this n_d.
 MIN_LEVEL_AVERAGES = 1.5
+#: BLAS threads of the reading: its products are small, and threads only contend on a busy host.
+BLAS_THREADS = 1
 #: The smallest starting damping ratio of the resonance fit.
 MIN_GUESS_ZETA = 1e-3
 
@@ -363,20 +366,23 @@ def frf_sdof_parameters(fr, ep, sel, quantity) -> PhysicalParameters:
     h = fr.response[sel, ep.output, ep.input]
     f = fr.freq_hz[sel]
     source, checks = frf_source(fr, ep, sel)
-    values, readings, fit, level = _read(f, h, quantity, ep.peak_relation, source)
+    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):  # small products only
+        values, readings, fit, level = _read(f, h, quantity, ep.peak_relation, source)
+        arr = None
+        if source.std is not None and fit.cov is not None:
+            arr = _monte_carlo(
+                fit, level, f, np.abs(h), source, quantity, ep.peak_relation, ep.n_boot, ep.seed
+            )
     std, ci = [None] * len(SDOF_NAMES), None
-    if source.std is not None and fit.cov is not None:
-        arr = _monte_carlo(
-            fit, level, f, np.abs(h), source, quantity, ep.peak_relation, ep.n_boot, ep.seed
-        )
+    if arr is not None:
         if arr.shape[0] >= (1 - MAX_FAILED_DRAWS) * ep.n_boot:
             std, ci = np.std(arr, axis=0, ddof=1), np.percentile(arr, [2.5, 97.5], axis=0).T
         else:
             checks.append(f"{arr.shape[0]} of {ep.n_boot} Monte Carlo readings succeeded: no ci")
     if fit.widened:
         checks.append(
-            f"the SDOF curve misses the lines near the peak beyond their random error (reduced"
-            f" chi-square {fit.chi2_red:.3g}): intervals widened by its square root"
+            f"the SDOF curve misses the lines near the peak beyond their random error (chi-square"
+            f" {fit.chi2_red:.3g} times its median): intervals widened by its square root"
         )
     si = fr.inputs[ep.input].endswith("_N") and any(
         fr.outputs[ep.output].endswith(sfx) and q == quantity for sfx, q in UNIT_QUANTITY

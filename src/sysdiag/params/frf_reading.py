@@ -7,9 +7,9 @@ bounded minimisation (peak) and root finding (phase crossing, half-power points)
 The FRF read is the model's with the zero-order hold removed (:class:`HoldFreeResponse`): the
 discrete model of a ZOH-sampled plant lags the plant by about half a sample (``omega ts / 2``),
 which at the nozzle's 8.72 Hz and 2 ms moves the -90 degree crossing by 0.011 Hz (-0.125 %),
-some forty times the half-width of the 95 % interval of fn. Reading the continuous equivalent (the exact inverse of the
-ZOH map) makes every reading exact on an exact model; its static level is ``G(0)``, its mass
-line the feedthrough ``G(oo)``.
+some forty times the half-width of the 95 % interval of fn. Reading the continuous equivalent
+(the exact inverse of the ZOH map) makes every reading exact on an exact model; its static
+level is ``G(0)``, its mass line the feedthrough ``G(oo)``.
 """
 
 from __future__ import annotations

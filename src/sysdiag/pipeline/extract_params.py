@@ -16,9 +16,10 @@ coherent runs of a data estimate (the incoherent H1 dip at a lightly damped reso
 inside; none is exit 3), else all of a model's response. LSCF intervals are ``value +/- 1.96
 spread`` over the stable orders (a stability measure, not a sampling interval); a frf reading's
 are the 2.5 / 97.5 percentiles of ``n_boot`` readings drawn from the random error of its
-resonance fit and static level or mass line (:mod:`sysdiag.params.frf_measured`). The truth (``acquire.plant``) is the SDOF plant's m, k, c with fn, zeta derived, or the
-modal analysis of the plant discretised at the model's sample time
-(:mod:`sysdiag.params.truth`); the modal results are :mod:`sysdiag.params.modal`'s.
+resonance fit and static level or mass line (:mod:`sysdiag.params.frf_measured`). The truth
+(``acquire.plant``) is the SDOF plant's m, k, c with fn, zeta derived, or the modal analysis
+of the plant discretised at the model's sample time (:mod:`sysdiag.params.truth`); the modal
+results are :mod:`sysdiag.params.modal`'s.
 
 The artifact: ``envelope`` (kind ``params``; the input and config files with sha256; the
 resolved ``extract_params`` section), ``input``, ``template``, ``parameters`` (``name -> {value,
