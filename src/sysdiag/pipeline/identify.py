@@ -98,11 +98,19 @@ def run_identify(
     section = {"system": dump_section(cfg.system), "identify": dump_section(icfg)}
     inputs = [config_path, *data_paths]
     envelope = make_envelope("model", inputs, section)
-    write_model(out_path, model, envelope)
-    if export_path is not None:
-        export_mat(export_path, model)
-    if trajectory_path is not None and result.trajectory is not None:
-        _write_trajectory(trajectory_path, result.trajectory, model, inputs, section)
+    written: list = []
+    try:  # the model, its export and its trajectory: all of them or none
+        write_model(out_path, model, envelope)
+        written.append(out_path)
+        if export_path is not None:
+            export_mat(export_path, model)
+            written.append(export_path)
+        if trajectory_path is not None and result.trajectory is not None:
+            _write_trajectory(trajectory_path, result.trajectory, model, inputs, section)
+    except BaseException:
+        for path in written:
+            Path(path).unlink(missing_ok=True)
+        raise
     warnings = list(model.info.get("warnings", []))
     summary = {"path": Path(out_path).as_posix(), **model.to_dict()}
     if result.grid is not None:
