@@ -125,9 +125,32 @@ def test_wrong_type_via_set(sysdiag, configs_dir, tmp_path):
     _assert_one_line_error(r, "acquire.duration", "'long'")
 
 
-def test_output_folder_missing(sysdiag, configs_dir, tmp_path):
-    r = sysdiag("acquire", "-c", configs_dir / "nozzle.yaml", "-o", tmp_path / "no" / "d.h5")
-    _assert_one_line_error(r, "d.h5", "folder", "does not exist")
+def test_output_folder_missing_is_made(sysdiag, configs_dir, tmp_path):
+    r = sysdiag(
+        "acquire", "-c", configs_dir / "nozzle.yaml", "-o", tmp_path / "runs" / "no" / "d.h5"
+    )
+    assert r.code == 0, r.err
+    assert (tmp_path / "runs" / "no" / "d.h5").is_file()
+
+
+def test_output_folder_under_a_file(sysdiag, configs_dir, tmp_path):
+    (tmp_path / "runs").write_text("")
+    r = sysdiag("acquire", "-c", configs_dir / "nozzle.yaml", "-o", tmp_path / "runs" / "d.h5")
+    _assert_one_line_error(r, "d.h5", "is a file, not a folder")
+    assert _files(tmp_path) == ["runs"]
+
+
+def test_refused_run_makes_no_folder(sysdiag, configs_dir, tmp_path):
+    r = sysdiag(
+        "acquire",
+        "-c",
+        configs_dir / "nozzle.yaml",
+        "--set",
+        "acquire.duration=-1",
+        "-o",
+        tmp_path / "new" / "d.h5",
+    )
+    assert r.code == 2
     assert _files(tmp_path) == []
 
 

@@ -201,7 +201,7 @@ def test_a_too_coarse_segment_warns_and_reports_no_peak(sysdiag, nozzle, tmp_pat
 
 def test_table_for_a_person(sysdiag, nozzle, tmp_path):
     _, model = nozzle
-    r = sysdiag("bode", model, "-o", tmp_path / "f.csv", "--band", "montecarlo")
+    r = sysdiag("bode", model, "-o", tmp_path / "f.csv", "--confidence-band", "montecarlo")
     assert r.code == 0, r.err
     for text in ("peak", "DC gain", "modes", "montecarlo 95 %", PAIR):
         assert text in r.out
@@ -211,7 +211,8 @@ def test_table_for_a_person(sysdiag, nozzle, tmp_path):
 def test_grid_flags(sysdiag, nozzle, tmp_path):
     _, model = nozzle
     out = tmp_path / "f.csv"
-    args = ["--points", "50", "--linear", "--fmin", "1", "--fmax", "100", "--band", "none"]
+    args = ["--points", "50", "--linear", "--fmin", "1", "--fmax", "100"]
+    args += ["--confidence-band", "none"]
     r = sysdiag("bode", model, "-o", out, *args, "-q")
     assert r.code == 0, r.err
     fr, env = read_frf(out)
@@ -219,12 +220,38 @@ def test_grid_flags(sysdiag, nozzle, tmp_path):
     assert not fr.has_band and env["config"]["bode"]["scale"] == "linear"
 
 
+def test_old_band_spelling_is_a_hidden_alias(sysdiag, nozzle, tmp_path):
+    _, model = nozzle
+    r = sysdiag("bode", model, "-o", tmp_path / "f.csv", "--band", "none", "--json")
+    assert r.code == 0, r.err
+    assert "--band is now --confidence-band" in r.err
+    assert not read_frf(tmp_path / "f.csv")[0].has_band
+    assert "--band " not in sysdiag("bode", "--help").out
+
+
+def test_welch_and_spa_settings_have_flags(sysdiag, nozzle, tmp_path):
+    data, model = nozzle
+    out = tmp_path / "f.csv"
+    flags = ["--nperseg", "512", "--overlap", "128", "--window", "hamming"]
+    r = sysdiag("bode", model, "--data", data, "-o", out, *flags, "-q")
+    assert r.code == 0, r.err
+    cfg = read_frf(out)[1]["config"]["bode"]
+    assert (cfg["nperseg"], cfg["noverlap"], cfg["window"]) == (512, 128, "hamming")
+    fr = read_frf(tmp_path / "f_data.csv")[0]
+    # 512-sample segments at ts 0.002 s: lines every 1/(512 * 0.002) Hz
+    np.testing.assert_allclose(np.diff(fr.freq_hz[:3]), 1 / (512 * 0.002), rtol=1e-9)
+    r = sysdiag("bode", model, "--data", data, "-o", out, "--method", "spa", "--lag", "77", "-q")
+    assert r.code == 0, r.err
+    assert read_frf(out)[1]["config"]["bode"]["lag"] == 77
+
+
 def test_same_inputs_give_byte_identical_csv(nozzle, tmp_path):
     data, model = nozzle
     folders = [tmp_path / "a", tmp_path / "b"]
     for folder in folders:
         folder.mkdir()
-        args = ["bode", model, "--data", data, "-o", folder / "frf.csv", "--band", "montecarlo"]
+        args = ["bode", model, "--data", data, "-o", folder / "frf.csv"]
+        args += ["--confidence-band", "montecarlo"]
         assert run([str(a) for a in [*args, "-q"]]) == 0
     for name in ("frf.csv", "frf_data.csv"):
         assert (folders[0] / name).read_bytes() == (folders[1] / name).read_bytes()
@@ -237,7 +264,9 @@ def _other_channels_dataset(folder: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("case", ["dataset_as_model", "model_as_data", "no_folder", "channels"])
+@pytest.mark.parametrize(
+    "case", ["dataset_as_model", "model_as_data", "file_as_folder", "channels"]
+)
 def test_bad_input_is_exit_2_one_line_nothing_left(sysdiag, nozzle, tmp_path, case):
     data, model = nozzle
     work = tmp_path / "work"
@@ -247,9 +276,9 @@ def test_bad_input_is_exit_2_one_line_nothing_left(sysdiag, nozzle, tmp_path, ca
         args, named = [data, "-o", out], data.name
     elif case == "model_as_data":
         args, named = [model, "--data", model, "-o", out], model.name
-    elif case == "no_folder":
-        out = work / "missing" / "frf.csv"
-        args, named = [model, "-o", out], "missing"
+    elif case == "file_as_folder":
+        out = model / "frf.csv"
+        args, named = [model, "-o", out], "not a folder"
     else:
         other = _other_channels_dataset(tmp_path)
         args, named = [model, "--data", other, "-o", out], other.name

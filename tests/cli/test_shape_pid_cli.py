@@ -118,6 +118,28 @@ def test_shape_bad_shaper_is_exit_2_one_line(sysdiag, twin_model, tmp_path, over
     assert not out.exists()
 
 
+def test_shapers_flag_equals_the_config_list(sysdiag, twin_model, shape_cfg, tmp_path):
+    by_flag, by_config = tmp_path / "flag.json", tmp_path / "config.json"
+    args = ("shape", twin_model, "--command", "doublet", "-q")
+    r = sysdiag(*args, "-c", shape_cfg, "-o", tmp_path / "a.csv", "--report", by_config)
+    assert r.code == 0, r.err
+    flags = ("--shapers", "zvd,lowpass:0.1", "--set", "shape.robustness.points=21")
+    r = sysdiag(*args, *flags, "--set", "shape.command.width=1.0", "--set",
+                "shape.command.amplitude=0.2", "--set", "shape.command.start=2.0",
+                "-o", tmp_path / "b.csv", "--report", by_flag)  # fmt: skip
+    assert r.code == 0, r.err
+    a, b = (json.loads(p.read_text())["shapers"] for p in (by_config, by_flag))
+    assert [s["label"] for s in b] == ["zvd", "lowpass"]
+    for sa, sb in zip(a, b, strict=True):
+        assert sb["params"] == sa["params"]
+        assert sb["move_time_s"] == pytest.approx(sa["move_time_s"], rel=1e-12)
+
+
+def test_shapers_flag_refuses_a_bad_item(sysdiag, twin_model, tmp_path):
+    r = sysdiag("shape", twin_model, "--shapers", "zvd,lowpass:fast", "-o", tmp_path / "s.csv")
+    assert r.code == EXIT_USAGE and len(r.err_lines) == 1 and "lowpass:fast" in r.err
+
+
 def test_shape_unknown_command_is_exit_2(sysdiag, twin_model, tmp_path):
     r = sysdiag("shape", twin_model, "--command", "dublet", "-o", tmp_path / "s.csv")
     assert r.code == EXIT_USAGE and len(r.err_lines) == 1 and "dublet" in r.err

@@ -136,9 +136,21 @@ def test_failed_write_leaves_no_file(tmp_path):
     assert os.listdir(tmp_path) == []
 
 
-def test_atomic_output_missing_folder(tmp_path):
-    with pytest.raises(OutputPathError, match="does not exist"):
-        write_text_atomic(tmp_path / "nope" / "x.json", "{}")
+def test_atomic_output_makes_missing_folders_and_removes_them_on_failure(tmp_path):
+    write_text_atomic(tmp_path / "a" / "b" / "x.json", "{}")
+    assert (tmp_path / "a" / "b" / "x.json").read_text() == "{}"
+    with pytest.raises(ZeroDivisionError):
+        with atomic_output(tmp_path / "new" / "deeper" / "x.json") as tmp:
+            tmp.write_text("partial")
+            1 / 0  # noqa: B018
+    assert sorted(os.listdir(tmp_path)) == ["a"]
+    (tmp_path / "file").write_text("")
+    with pytest.raises(OutputPathError, match="is a file, not a folder"):
+        write_text_atomic(tmp_path / "file" / "x.json", "{}")
+    (tmp_path / "a" / "b" / "x.json").unlink()
+    (tmp_path / "a" / "b").rmdir()
+    (tmp_path / "a").rmdir()
+    (tmp_path / "file").unlink()
     with pytest.raises(ZeroDivisionError):
         with atomic_output(tmp_path / "x.json") as tmp:
             tmp.write_text("partial")

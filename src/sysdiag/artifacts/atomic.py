@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shutil
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -32,7 +31,11 @@ Writer = Callable[[Path], None]
 
 
 def check_output_path(path: str | os.PathLike) -> Path:
-    """Check that ``path`` can be written: its folder exists and it is not a folder itself.
+    """Check that ``path`` can be written: it is not a folder, and its folder exists or can be
+    made (the nearest existing ancestor is a writable folder).
+
+    Missing folders are created only when the file is written (:func:`atomic_output`), so a
+    run refused or failed before that leaves nothing behind.
 
     Parameters
     ----------
@@ -47,18 +50,52 @@ def check_output_path(path: str | os.PathLike) -> Path:
     Raises
     ------
     OutputPathError
-        If the folder does not exist or the path names a folder.
+        If the path names a folder, a file stands where a folder of the path should be, or
+        the nearest existing folder is not writable.
     """
     p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise OutputPathError(
-            f"{p}: folder '{parent}' does not exist", hint=f"create it first: mkdir -p {parent}"
-        )
     if p.is_dir():
         raise OutputPathError(f"{p}: is a folder, expected a file name")
-    _check_writable(parent, p)
+    existing = _existing_ancestor(p)
+    if not existing.is_dir():
+        raise OutputPathError(f"{p}: '{existing}' is a file, not a folder")
+    _check_writable(existing, p)
     return p
+
+
+def _existing_ancestor(path: Path) -> Path:
+    """The nearest ancestor folder of ``path`` (or a file in its place) that exists."""
+    parent = path.parent if str(path.parent) else Path(".")
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    return parent
+
+
+def make_parents(path: Path) -> list[Path]:
+    """Create the missing folders above ``path``; return them, deepest first."""
+    made = []
+    parent = path.parent
+    while str(parent) and not parent.exists():
+        made.append(parent)
+        parent = parent.parent
+    for folder in reversed(made):
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            pass
+        except OSError as exc:
+            remove_empty(made)
+            raise OutputPathError(
+                f"{path}: cannot create folder '{folder}' ({exc.strerror or exc})"
+            ) from exc
+    return made
+
+
+def remove_empty(folders: Sequence[Path]) -> None:
+    """Remove those of ``folders`` (deepest first) that are empty: the ones a failed run made."""
+    for folder in folders:
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def _check_writable(folder: Path, path: Path) -> None:
@@ -104,25 +141,24 @@ def check_output_file(path: str | os.PathLike, suffixes: Sequence[str], what: st
 
 
 def check_plot_folder(path: str | os.PathLike) -> Path:
-    """Check a ``--plot`` folder: it may not exist yet, but its parent must, and it is no file.
+    """Check a ``--plot`` folder: it may not exist yet (nor its parents), and it is no file.
 
-    The folder itself is created by the command when it writes its plots, so a run that fails
+    The folder is created by the command when it writes its plots, so a run that fails
     before that leaves nothing behind.
 
     Raises
     ------
     OutputPathError
-        If the path is a file or its parent folder does not exist.
+        If the path, or an ancestor where a folder should be, is a file, or the nearest
+        existing folder is not writable.
     """
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{p}: --plot names a folder, but this is a file")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not p.exists() and not parent.is_dir():
-        raise OutputPathError(
-            f"{p}: folder '{parent}' does not exist", hint=f"create it first: mkdir -p {parent}"
-        )
-    _check_writable(p if p.exists() else parent, p / "plot")
+    existing = p if p.exists() else _existing_ancestor(p)
+    if not existing.is_dir():
+        raise OutputPathError(f"{p}: '{existing}' is a file, not a folder")
+    _check_writable(existing, p / "plot")
     return p
 
 
@@ -145,11 +181,13 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         The temporary file to write.
     """
     final = check_output_path(path)
+    made = make_parents(final)
     try:
         fd, tmp_name = tempfile.mkstemp(
             prefix=f".{final.name}.", suffix=".part", dir=str(final.parent) or "."
         )
     except OSError as exc:
+        remove_empty(made)
         raise OutputPathError(f"{final}: cannot be written ({exc.strerror or exc})") from exc
     os.close(fd)
     tmp = Path(tmp_name)
@@ -164,6 +202,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+        remove_empty(made)
         raise
 
 
@@ -229,7 +268,7 @@ def write_all(
         Final path and the function that writes it to a temporary path (:func:`text_writer`
         for text, a plot's renderer for an image).
     folder : path-like, optional
-        A folder the outputs go into, created here when it does not exist (its parent must)
+        A folder the outputs go into, created here (with its parents) when it does not exist
         and removed again when the writing fails.
 
     Raises
@@ -237,15 +276,11 @@ def write_all(
     Exception
         Whatever a writer or the file system raised; no output is left behind.
     """
-    new_folder = None
-    if folder is not None and outputs and not Path(folder).exists():
-        new_folder = Path(folder)
-        new_folder.mkdir()
+    made = make_parents(Path(folder) / "plot") if folder is not None and outputs else []
     try:
         with contextlib.ExitStack() as stack:
             for path, write in outputs:
                 write(stack.enter_context(atomic_output(path)))
     except BaseException:
-        if new_folder is not None:
-            shutil.rmtree(new_folder, ignore_errors=True)
+        remove_empty(made)
         raise

@@ -122,14 +122,14 @@ def write_frf(
     Raises
     ------
     OutputPathError
-        The path does not end in ``.csv`` or its folder does not exist.
+        The path does not end in ``.csv`` or cannot be written.
     """
     check_frf_path(path)
     return write_text_atomic(path, format_frf_csv(fr, envelope, role, companion))
 
 
 def check_frf_path(path: str | os.PathLike) -> Path:
-    """Refuse a frf output whose folder does not exist or that does not end in ``.csv``."""
+    """Refuse a frf output that cannot be written or does not end in ``.csv``."""
     return check_output_file(path, CSV_SUFFIXES, "a frequency response")
 
 

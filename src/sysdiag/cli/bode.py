@@ -13,6 +13,7 @@ from sysdiag.cli.options import (
     out_option,
     output_options,
     plot_option,
+    renamed,
     schema_choice,
 )
 from sysdiag.cli.views.format import number
@@ -50,13 +51,26 @@ def _plot_formats() -> tuple[str, ...]:
 )
 @click.option("--fmin", type=float, help="Lowest grid frequency in Hz (bode.f_min).")
 @click.option("--fmax", type=float, help="Highest grid frequency in Hz, at most Nyquist.")
-@click.option("--band", type=schema_choice("bode.band"), help="Model band (bode.band).")
+@click.option(
+    "--confidence-band",
+    "band",
+    type=schema_choice("bode.band"),
+    help="How the model's confidence band is computed (bode.band).",
+)
+@click.option("--band", "band_alias", type=schema_choice("bode.band"), hidden=True)
 @click.option("--method", type=schema_choice("bode.method"), help="Estimate from --data.")
 @click.option(
     "--nperseg",
     type=int,
     help="Welch segment length in samples (h1, h2, hv); default from the record and modes.",
 )
+@click.option(
+    "--overlap",
+    type=int,
+    help="Welch segment overlap in samples (bode.noverlap; default half a segment).",
+)
+@click.option("--window", help="Welch window, a scipy.signal window name (bode.window).")
+@click.option("--lag", type=int, help="Lag window length of spa in samples (bode.lag).")
 @click.option("--period", type=int, help="Period in samples (periodic; bode.period_samples).")
 @click.option("--coherence-threshold", type=float, help="Coherence above which a band is coherent.")
 @click.option(
@@ -78,8 +92,12 @@ def bode(
     fmin,
     fmax,
     band,
+    band_alias,
     method,
     nperseg,
+    overlap,
+    window,
+    lag,
     period,
     coherence_threshold,
     require_coherence,
@@ -89,7 +107,8 @@ def bode(
 
     The model's response for every channel pair is evaluated on a log (or linear) grid in Hz up
     to Nyquist, with its 95 % band from the parameter covariance (delta method by default,
-    --band montecarlo, or none). With --data, the H1 estimate (or h2, hv, etfe, spa, periodic)
+    --confidence-band montecarlo, or none). With --data, the H1 estimate (or h2, hv, etfe,
+    spa, periodic)
     and its coherence are computed from the datasets as well.
 
     \b
@@ -122,7 +141,8 @@ def bode(
     \b
     $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/data.h5 -o runs/nozzle/frf.csv \\
           --plot runs/nozzle
-    $ sysdiag bode model.json -o frf.csv --points 2000 --fmin 1 --fmax 100 --band montecarlo
+    $ sysdiag bode model.json -o frf.csv --points 2000 --fmin 1 --fmax 100 \\
+          --confidence-band montecarlo
     $ sysdiag bode model.json --data run1.h5 --data run2.h5 --nperseg 1024 -o frf.csv \\
           --require-coherence --json
     $ sysdiag bode model.json --data multisine.h5 --method periodic --period 1000 -o frf.csv
@@ -130,6 +150,7 @@ def bode(
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.bode import run_bode
 
+    band = renamed(out, "--band", "--confidence-band", band, band_alias)
     flags = flag_overrides(
         {
             "bode.n_points": points,
@@ -138,6 +159,9 @@ def bode(
             "bode.band": band,
             "bode.method": method,
             "bode.nperseg": nperseg,
+            "bode.noverlap": overlap,
+            "bode.window": window,
+            "bode.lag": lag,
             "bode.period_samples": period,
             "bode.coherence_threshold": coherence_threshold,
             "bode.scale": None if linear is None else ("linear" if linear else "log"),

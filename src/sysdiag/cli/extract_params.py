@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import click
 
 from sysdiag.cli.options import (
@@ -11,6 +13,7 @@ from sysdiag.cli.options import (
     out_option,
     output_options,
     plot_option,
+    renamed,
     schema_choice,
 )
 from sysdiag.cli.views.format import number
@@ -35,9 +38,9 @@ SDOF_ROWS = ("m", "k", "c", "fn_hz", "zeta")
     type=schema_choice("extract_params.method"),
     help="SDOF from a model: pole/gain map, the paper's FRF reading, or both side by side.",
 )
-@click.option(
-    "--band", nargs=2, type=float, metavar="LOW HIGH", help="Frequency band of a frf in Hz."
-)
+@click.option("--fmin", type=float, help="Lowest frequency of a frf used, in Hz.")
+@click.option("--fmax", type=float, help="Highest frequency of a frf used, in Hz.")
+@click.option("--band", "band_alias", nargs=2, type=float, hidden=True)
 @plot_option("PNGs of the pole-zero map (model), stabilization chart (lscf)")
 @output_options
 def extract_params(
@@ -48,7 +51,9 @@ def extract_params(
     template,
     quantity,
     method,
-    band,
+    fmin,
+    fmax,
+    band_alias,
     plot_dir,
     out: Output,
 ):
@@ -74,7 +79,7 @@ def extract_params(
     $ sysdiag extract-params runs/trms/model.json -c configs/trms.yaml --template modal \\
           -o runs/trms/modal.json --plot runs/trms/plots
     LSCF stabilization chart of a measured FRF between 2 and 40 Hz:
-    $ sysdiag extract-params runs/nozzle/frf_data.csv --template lscf --band 2 40 \\
+    $ sysdiag extract-params runs/nozzle/frf_data.csv --template lscf --fmin 2 --fmax 40 \\
           -o runs/nozzle/lscf.json --plot runs/nozzle/plots
     A user template on time data:
     $ sysdiag extract-params data.h5 --template linear \\
@@ -98,7 +103,7 @@ def extract_params(
             "extract_params.template": template,
             "extract_params.quantity": quantity,
             "extract_params.method": method,
-            "extract_params.band_hz": list(band) if band else None,
+            "extract_params.band_hz": _band(out, fmin, fmax, band_alias),
         }
     )
     cfg = load_config(config_path, [*overrides, *flags])
@@ -107,6 +112,15 @@ def extract_params(
     for path in result["plots"]:
         out.log(f"wrote {path}", level=1)
     out.result(result["payload"], lambda: params_tables(result["payload"]))
+
+
+def _band(out: Output, fmin, fmax, band_alias) -> list[float] | None:
+    """``extract_params.band_hz`` from ``--fmin``/``--fmax`` (either may be left open)."""
+    if band_alias:
+        fmin, fmax = renamed(out, "--band LOW HIGH", "--fmin LOW --fmax HIGH", None, band_alias)
+    if fmin is None and fmax is None:
+        return None
+    return [0.0 if fmin is None else fmin, math.inf if fmax is None else fmax]
 
 
 # --- tables -------------------------------------------------------------------------------------

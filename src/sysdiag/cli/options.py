@@ -17,6 +17,9 @@ from dataclasses import dataclass
 
 import click
 
+#: Width in columns of the tables printed off a terminal (rich would take 80).
+TABLE_WIDTH = 100
+
 
 @dataclass
 class Output:
@@ -56,12 +59,24 @@ class Output:
             self.table(table)
 
     def table(self, renderable) -> None:
-        """Print a rich renderable on stdout (unless quiet)."""
+        """Print a rich renderable on stdout (unless quiet).
+
+        Off a terminal (a pipe, a CI log) the tables are laid out :data:`TABLE_WIDTH` columns
+        wide; a table is never narrower than its title, so a title does not wrap mid-word.
+        """
         if self.verbosity < 0:
             return
         from rich.console import Console
+        from rich.table import Table
+        from rich.text import Text
 
-        Console(file=sys.stdout, soft_wrap=False).print(renderable)
+        width = None if sys.stdout.isatty() else TABLE_WIDTH
+        console = Console(file=sys.stdout, soft_wrap=False, width=width)
+        if isinstance(renderable, Table) and renderable.title is not None:
+            title = renderable.title
+            title_len = len(title.plain if isinstance(title, Text) else Text.from_markup(title))
+            renderable.min_width = min(max(renderable.min_width or 0, title_len), console.width)
+        console.print(renderable)
 
     def progress(self, description: str, total: int | None) -> Progress:
         """A progress reporter: a rich bar on a terminal's stderr, nothing otherwise."""
@@ -161,6 +176,15 @@ def plot_option(contents: str) -> Callable:
         metavar="DIR",
         help=f"Folder for the plots (created when they are written): {contents}.",
     )
+
+
+def renamed(out: Output, old: str, new: str, value, old_value):
+    """The value of an option that was renamed: the new spelling's, else the old one's (a
+    hidden alias kept for one release, with a warning that names the new spelling)."""
+    if old_value is None or old_value == ():
+        return value
+    out.warn(f"{old} is now {new}; the old spelling goes in the next release")
+    return old_value if value is None else value
 
 
 # --- flags as config overrides ------------------------------------------------------------------

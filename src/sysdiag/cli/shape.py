@@ -60,9 +60,24 @@ class CommandOrFile(click.ParamType):
     help="Also write the full report (robustness curves included) as JSON.",
 )
 @click.option("--primary", help="Label of the shaper written to the dataset (shape.primary).")
+@click.option(
+    "--shapers",
+    metavar="LIST",
+    help="Comma list of shapers (shape.shapers): zv, zvd, zvdd, ei, notch (every mode), "
+    "lowpass:CUTOFF_HZ, bandstop:LOW-HIGH_HZ; e.g. --shapers zvd,ei,lowpass:0.1.",
+)
 @output_options
 def shape(
-    model, command, config_path, overrides, out_path, plot_dir, report_path, primary, out: Output
+    model,
+    command,
+    config_path,
+    overrides,
+    out_path,
+    plot_dir,
+    report_path,
+    primary,
+    shapers,
+    out: Output,
 ):
     """Shape a command so that it does not excite the model's modes.
 
@@ -81,7 +96,7 @@ def shape(
     $ sysdiag shape runs/trms/model.json --command doublet -c configs/trms.yaml \\
           -o runs/trms/shaped.csv --plot runs/trms/plots
     $ sysdiag shape runs/trms/model.json -c configs/trms.yaml -o lowpass.csv \\
-          --set 'shape.shapers=[{type: lowpass, order: 3, cutoff_hz: 0.1}]'
+          --shapers lowpass:0.1
     Shape a recorded command, write the JSON report:
     $ sysdiag shape model.json --command manoeuvre.csv -o shaped.csv --report shaping.json --json
 
@@ -92,7 +107,7 @@ def shape(
     from sysdiag.errors import UsageError
     from sysdiag.pipeline.shape import run_shape
 
-    flags = flag_overrides({"shape.primary": primary or None})
+    flags = flag_overrides({"shape.primary": primary or None, "shape.shapers": _shapers(shapers)})
     cfg = load_config(config_path, [*overrides, *flags])
     command = command or cfg.shape.command.type
     types = config_values(COMMAND_TYPE_KEY)
@@ -111,6 +126,32 @@ def shape(
     )
     out.warn_all(result["warnings"])
     out.result(result["summary"], lambda: [summary_table(result["summary"])])
+
+
+def _shapers(text: str | None) -> list[dict] | None:
+    """``--shapers zvd,lowpass:0.1,bandstop:0.2-0.4`` as shape.shapers entries."""
+    if text is None:
+        return None
+    from sysdiag.errors import UsageError
+
+    specs = []
+    for item in (part.strip() for part in text.split(",")):
+        kind, _, arg = item.partition(":")
+        try:
+            if kind == "lowpass" and arg:
+                specs.append({"type": kind, "cutoff_hz": float(arg)})
+            elif kind == "bandstop" and arg:
+                low, high = arg.split("-")
+                specs.append({"type": kind, "band_hz": [float(low), float(high)]})
+            elif not arg:
+                specs.append({"type": kind})
+            else:
+                raise ValueError
+        except ValueError as exc:
+            raise UsageError(
+                f"--shapers: '{item}' is not TYPE, lowpass:CUTOFF_HZ or bandstop:LOW-HIGH_HZ"
+            ) from exc
+    return specs
 
 
 def summary_table(summary: dict):

@@ -60,6 +60,25 @@ class PolyOrders:
         """First sample ``n0 = na + nd`` of the one-step prediction errors."""
         return self.na + self.nd
 
+    def label(self) -> str:
+        """The orders as people write them: ``na=4 nb=4 nc=1 nk=1``.
+
+        ``nb`` and ``nk`` always print; ``na``, ``nc``, ``nd``, ``nf`` only when nonzero;
+        per-input orders print comma-separated (``nb=2,3``).
+
+        Examples
+        --------
+        >>> PolyOrders(na=0, nb=(2,), nc=0, nd=0, nf=(2,), nk=(1,)).label()
+        'nb=2 nf=2 nk=1'
+        """
+        parts = []
+        for key in ("na", "nb", "nc", "nd", "nf", "nk"):
+            value = getattr(self, key)
+            values = value if isinstance(value, tuple) else (value,)
+            if key in ("nb", "nk") or any(values):
+                parts.append(f"{key}={','.join(str(int(v)) for v in values)}")
+        return " ".join(parts)
+
     def to_dict(self) -> dict:
         """``na, nb, nc, nd, nf, nk`` with the per-input orders as lists (artifact form)."""
         return {
@@ -321,6 +340,22 @@ class Model:
         if self.poly is None:
             return np.zeros(0)
         return np.concatenate([b.parameter_vector() for b in self.poly])
+
+    def orders_label(self) -> str:
+        """Structure and orders as people write them: ``ARMAX na=4 nb=4 nc=1 nk=1``.
+
+        A multi-output polynomial model names each output's orders (``y1: na=2 ...; y2: ...``);
+        a state-space model gives its state dimension (``N4SID nx=4``).
+        """
+        name = self.structure.upper()
+        if self.poly is None:
+            return f"{name} nx={int(self.ss.A.shape[0])}"
+        labels = [b.poly_orders.label() for b in self.poly]
+        if len(labels) == 1:
+            return f"{name} {labels[0]}"
+        names = [c.name for c in self.outputs] if len(self.outputs) == len(labels) else []
+        names = names or [f"y{i + 1}" for i in range(len(labels))]
+        return f"{name} " + "; ".join(f"{n}: {lab}" for n, lab in zip(names, labels, strict=True))
 
     def parameter_names(self) -> list[str]:
         """Names of :meth:`parameter_vector`'s entries."""

@@ -93,6 +93,8 @@ def frf_band(fr, ep, path) -> tuple[tuple[float, float], str]:
     f = fr.freq_hz
     if ep.band_hz is not None:
         lo, hi = map(float, ep.band_hz)
+        if lo < hi:  # an open or wide band is the part of it that the frf covers
+            lo, hi = max(lo, float(f[0])), min(hi, float(f[-1]))
         if not lo < hi or np.count_nonzero((f >= lo) & (f <= hi)) < 3:
             raise ConfigError(
                 f"extract_params.band_hz: [{lo:g}, {hi:g}] Hz must be low < high and hold 3 or "

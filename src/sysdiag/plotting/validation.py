@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sysdiag.plotting.common import pretty_unit
+
 FIGSIZE = (9.0, 5.5)
 BAND_STYLE = {"color": "C3", "ls": "--", "lw": 1.0}
 FEEDBACK_SHADE = {"color": "0.9", "zorder": 0}
@@ -104,7 +106,9 @@ def output_figure(result, horizon: int):
         else:
             ax.plot(t, s["y_pred"][:, i], color=PRED_COLOR, lw=0.8, ls="--", label=label)
         unit = result.fit["output_units"][i]
-        ax.set_ylabel(f"output {i + 1}" + (f" [{unit}]" if unit else ""))
+        names = result.fit.get("output_names") or []
+        name = names[i] if i < len(names) else f"output {i + 1}"
+        ax.set_ylabel(name + (f" [{unit}]" if unit else ""))
         ax.legend(loc="best", fontsize=8)
     axes[0].set_title(f"{result.name} ({result.role}): measured vs model output", fontsize=10)
     axes[-1].set_xlabel("time [s]")
@@ -118,6 +122,8 @@ def _pct(v) -> str:
 def psd_figure(result):
     """PSD of the measured and simulated output of one dataset, peaks marked."""
     items = [(k, v) for k, v in result.psd.items() if "_series" in v]
+    names, units = result.fit.get("output_names") or [], result.fit.get("output_units") or []
+    units = dict(zip(names, units, strict=False))
     fig, axes = _figure(len(items))
     for ax, (name, p) in zip(axes, items, strict=True):
         s = p["_series"]
@@ -132,7 +138,8 @@ def psd_figure(result):
             "peaks matched",
             fontsize=10,
         )
-        ax.set_ylabel("PSD [unit^2/Hz]")
+        unit = units.get(name, "")
+        ax.set_ylabel(f"PSD [({pretty_unit(unit)})^2/Hz]" if unit else "PSD [1/Hz]")
         ax.legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("frequency [Hz]")
     return fig

@@ -49,7 +49,7 @@ def fit_metrics(model: Model, data: IOData, cfg) -> dict:
         ``horizon``, ``simulation_start``, ``prediction_start``, per output lists
         ``simulation_diverged`` (see ``DIVERGENCE_RATIO``), ``simulation_percent``,
         ``prediction_percent``, ``rms_simulation``, ``rms_prediction`` (None where not
-        finite), ``output_units``; and the (non-serialised) series ``y_sim`` and
+        finite), ``output_units``, ``output_names``; and the (non-serialised) series ``y_sim`` and
         ``y_pred`` under ``"_series"``.
     """
     n = data.n_samples
@@ -74,6 +74,7 @@ def fit_metrics(model: Model, data: IOData, cfg) -> dict:
         "rms_simulation": [_finite(v) for v in rms_sim],
         "rms_prediction": [_finite(v) for v in rms_pred],
         "output_units": [c.unit for c in data.outputs],
+        "output_names": [c.name for c in data.outputs],
         "_series": {"y_sim": y_sim, "y_pred": y_pred},
     }
 

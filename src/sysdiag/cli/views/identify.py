@@ -29,8 +29,7 @@ def _summary(model, path) -> Table:
     table = Table(title=f"{path}: {model.structure} model, ts {model.ts:g} s", title_justify="left")
     table.add_column("quantity")
     table.add_column("value", justify="right")
-    orders = model.to_dict()["orders"]
-    table.add_row("orders", str(orders))
+    table.add_row("orders", model.orders_label())
     for key in (
         "n_samples",
         "n_params",
