@@ -6,9 +6,11 @@ import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
+import lazy_loader
 
 from sysdiag.errors import InputDataError
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 #: Relative tolerance within which two sample times are the same rate. One part per million
 #: drifts by one sample in a million; time stamps rounded to ten significant digits (what a
@@ -202,6 +204,47 @@ def check_like(
     if not same_ts(data.ts, ts):
         mine, theirs = format_ts_pair(data.ts, ts)
         raise InputDataError(f"{label}: sample time {mine} s differs from {other} {theirs} s")
+
+
+def check_channels(
+    have: tuple[Sequence[Channel], Sequence[Channel]],
+    want: tuple[Sequence[Channel], Sequence[Channel]],
+    label: str,
+    other: str,
+) -> None:
+    """Refuse channels that differ from a reference's in number, name or unit.
+
+    Every command compares a record with a model (or a model with a baseline) this one way:
+    the same count of inputs and outputs, and channel by channel the same name and unit (the
+    quantity follows from them and is not compared).
+
+    Parameters
+    ----------
+    have, want : (inputs, outputs)
+        The record's channels and the reference's.
+    label : str
+        What the record is called in the message (a file name).
+    other : str
+        What the reference is called (``"the model's"``, ``"the baseline's"``).
+
+    Raises
+    ------
+    InputDataError
+        One line naming ``label``, the role and both channels.
+    """
+    if [len(c) for c in have] != [len(c) for c in want]:
+        raise InputDataError(
+            f"{label}: has {len(have[0])} input(s) and {len(have[1])} output(s), "
+            f"{other} {len(want[0])} and {len(want[1])}"
+        )
+    for role, mine, theirs in zip(("input", "output"), have, want, strict=True):
+        for h, w in zip(mine, theirs, strict=True):
+            if (h.name, h.unit) != (w.name, w.unit):
+                raise InputDataError(
+                    f"{label}: {role} channel '{h.name}' ({h.unit or 'no unit'}) differs from "
+                    f"{other} '{w.name}' ({w.unit or 'no unit'})",
+                    hint="give records made on the same channels, or rename them on import",
+                )
 
 
 def check_records(records: Sequence[IOData], labels: Sequence[str] | None = None) -> None:

@@ -28,7 +28,9 @@ FN_TOL_HZ = 0.1
 SDOF = {"m": 2.0, "c": 5.0, "k": 6000.0}
 TS = 0.002
 NPERSEG = "1024"  # 0.49 Hz resolution, 18 segments: a random error well below 1 dB
-PAIR = "accel_m_s2/force_N"
+#: The channel pair as commands name it, and as the frf CSV columns name it (with units).
+PAIR = "accel/force"
+COLUMNS = "accel_m_s2/force_N"
 #: The true accelerance peak of the nozzle (continuous plant): at fn / sqrt(1 - 2 zeta^2), of
 #: level 1 / (2 zeta sqrt(1 - zeta^2) m): 8.722 Hz, 20.79 dB.
 TRUE_ZETA = SDOF["c"] / (2 * np.sqrt(SDOF["k"] * SDOF["m"]))
@@ -79,22 +81,22 @@ def test_model_magnitude_equals_python_control(nozzle, bode_png):
     model, _ = read_model(model_path)
     resp = control.frequency_response(model.to_control(), 2 * np.pi * f)
     expected = 20 * np.log10(np.abs(np.asarray(resp.complex)).reshape(-1))
-    got = frame[f"mag_db_{PAIR}"].to_numpy()
+    got = frame[f"mag_db_{COLUMNS}"].to_numpy()
     assert f.size == 500 and f[-1] == pytest.approx(0.5 / TS)
     np.testing.assert_allclose(got, expected, rtol=0, atol=MODEL_DB_TOL)
-    assert np.all(frame[f"mag_db_low_{PAIR}"] <= got) and np.all(
-        frame[f"mag_db_high_{PAIR}"] >= got
+    assert np.all(frame[f"mag_db_low_{COLUMNS}"] <= got) and np.all(
+        frame[f"mag_db_high_{COLUMNS}"] >= got
     )
 
 
 def test_data_h1_matches_true_sdof_where_coherent(bode_png):
     frame = pd.read_csv(bode_png[1], comment="#")
     f = frame["freq_hz"].to_numpy()
-    coherent = frame[f"coherence_{PAIR}"].to_numpy() > DATA_COHERENCE
+    coherent = frame[f"coherence_{COLUMNS}"].to_numpy() > DATA_COHERENCE
     mask = coherent & (f > DATA_BAND_HZ[0]) & (f < DATA_BAND_HZ[1])
     assert mask.sum() >= MIN_COMPARED_BINS
     truth_db = 20 * np.log10(np.abs(_true_accel_frf(f[mask])))
-    error = np.abs(frame[f"mag_db_{PAIR}"].to_numpy()[mask] - truth_db)
+    error = np.abs(frame[f"mag_db_{COLUMNS}"].to_numpy()[mask] - truth_db)
     assert error.max() < DATA_DB_TOL
 
 
@@ -287,7 +289,7 @@ def test_bad_input_is_exit_2_one_line_nothing_left(sysdiag, nozzle, tmp_path, ca
     assert len(r.err_lines) == 1 and r.err_lines[0].startswith("error: ")
     assert named in r.err
     if case == "channels":
-        assert "accel_m_s2" in r.err and "displacement" in r.err
+        assert "'accel' (m/s^2)" in r.err and "'disp' (m)" in r.err
     assert _files(work) == set()
 
 

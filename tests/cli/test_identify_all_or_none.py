@@ -15,7 +15,7 @@ def test_a_failing_export_leaves_no_model(sysdiag, tmp_path, monkeypatch):
     data = tmp_path / "d.h5"
     assert sysdiag("acquire", "-c", CONFIG, "-e", "estimation", "-o", data, "-q").code == 0
 
-    def broken(path, model):
+    def broken(path, model, envelope=None):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(runner, "export_mat", broken)

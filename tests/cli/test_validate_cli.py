@@ -166,7 +166,14 @@ def test_only_the_estimation_data_is_a_usage_error(sysdiag, trms, tmp_path):
         (("{model}", "{val}", "-o", "{model}/v.json"), "is a file, not a folder"),
         (("{model}", "{val}", "-o", "{tmp}/v.json", "--max-lag", "0"), "max_lag"),
     ],
-    ids=["dataset-as-model", "csv-output", "unknown-key", "unknown-test", "file-as-folder", "max-lag"],
+    ids=[
+        "dataset-as-model",
+        "csv-output",
+        "unknown-key",
+        "unknown-test",
+        "file-as-folder",
+        "max-lag",
+    ],
 )
 def test_bad_input_is_exit_2_with_one_line(sysdiag, trms, tmp_path, args, expect):
     subs = {

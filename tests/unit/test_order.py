@@ -119,8 +119,8 @@ def test_bad_grids():
     data = arx_data(n=300)
     with pytest.raises(ConfigError, match="empty"):
         select_order(data, IdentifyConfig(grid=GridConfig(na=(3, 1))))
-    with pytest.raises(ConfigError, match="structures arx and iv"):
-        select_order(data, IdentifyConfig(structure="oe", grid=GridConfig()))
+    with pytest.raises(ConfigError, match="structures arx, iv, oe, armax, bj and poly"):
+        select_order(data, IdentifyConfig(structure="moesp", grid=GridConfig()))
     with pytest.raises(EstimationError, match="usable samples"):
         select_order(data.select(0, 12), IdentifyConfig(grid=GridConfig()))
 

@@ -200,7 +200,9 @@ def test_residuals_equal_the_subspace_estimators_errors():
     from sysdiag.identify.subspace.estimators import prediction_errors
 
     data = _armax_data(seed=7, n=600)
-    model = fit(data, IdentifyConfig(structure="n4sid", order=4)).model
+    # block rows pinned: SS_RESID_TOL is the remainder of this model's initial response
+    cfg = IdentifyConfig(structure="n4sid", order=4, block_rows=10)
+    model = fit(data, cfg).model
     own = prediction_errors(model.ss, data.u, data.y)
     e = residuals(model, data, initial_state="estimate")
     np.testing.assert_allclose(e, own, rtol=0, atol=SS_RESID_TOL * np.sqrt(np.mean(own**2)))

@@ -39,6 +39,7 @@ MIMO_PROCESS_STD = 0.1
 MIMO_MEASUREMENT_STD = 0.1
 MIMO_POLES = (0.9 * np.exp(0.4j), 0.7 * np.exp(1.3j))
 MIMO_EIG_TOL = 0.02
+MIMO_BLOCK_ROWS = 18  # the default for 5000 samples: ceil(2 ln 5000)
 MIMO_FRF_DB_TOL = 1.0
 INNOVATION_REL_TOL = 0.05
 N_FREQ = 256
@@ -193,7 +194,7 @@ def test_dryer_input_and_noise_response_match_slicot_model(method):
 def test_mimo_plant_poles_frf_order_and_innovations(method):
     u, y, (a, b, c, d) = _mimo_data()
     model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure=method))
-    assert model.info["order"] == 4 and model.info["block_rows"] == 10
+    assert model.info["order"] == 4 and model.info["block_rows"] == MIMO_BLOCK_ROWS
     truth = np.linalg.eigvals(a)
     assert _max_eig_distance(np.linalg.eigvals(model.ss.A), truth) < MIMO_EIG_TOL
     ss = model.ss
@@ -205,7 +206,7 @@ def test_mimo_plant_poles_frf_order_and_innovations(method):
     np.testing.assert_allclose(model.noise_variance, innovation, rtol=INNOVATION_REL_TOL)
     assert model.fit["n_params"] == 4 * (2 * 2 + 2) + 2 * 2
     assert model.covariance is None
-    assert len(model.info["singular_values"]) == 2 * 10
+    assert len(model.info["singular_values"]) == 2 * MIMO_BLOCK_ROWS
 
 
 def test_mimo_two_experiments_recover_the_plant():
@@ -214,7 +215,7 @@ def test_mimo_two_experiments_recover_the_plant():
     records = [IOData(u[:half], y[:half], 1.0), IOData(u[half:], y[half:], 1.0)]
     model = fit_subspace(records, IdentifyConfig(structure="n4sid"))
     assert model.info["order"] == 4 and model.info["n_records"] == 2
-    assert model.info["n_hankel_columns"] == 2 * (half - 2 * 10 + 1)
+    assert model.info["n_hankel_columns"] == 2 * (half - 2 * MIMO_BLOCK_ROWS + 1)
     assert _max_eig_distance(np.linalg.eigvals(model.ss.A), np.linalg.eigvals(a)) < MIMO_EIG_TOL
 
 
@@ -339,7 +340,7 @@ def test_order_larger_than_the_block_rows_allow():
 def test_default_block_rows_follow_order_and_data_length():
     u, y, _ = _siso_data(2000)
     model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="moesp", order=12))
-    assert model.info["block_rows"] == 13 and model.ss.A.shape == (12, 12)
+    assert model.info["block_rows"] == 16 and model.ss.A.shape == (12, 12)  # ceil(2 ln 2000)
     u, y, _ = _siso_data(40)  # at most floor(41 / 6) = 6 block rows
     model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="moesp"))
     assert model.info["block_rows"] == 6

@@ -176,7 +176,8 @@ def test_open_loop_data_raise_no_feedback_suspicion():
 
 def _model(A, B, C=(1.0,), nk=1, ts=0.2):
     block = PolyBlock(A, [B], C, [1.0], [[1.0]], [nk])
-    return Model("armax", ts, [Channel("u", role="input")], [Channel("y")], poly=[block])
+    # the channels of IOData's default names, so that the records below match the model
+    return Model("armax", ts, [Channel("u1", role="input")], [Channel("y1")], poly=[block])
 
 
 TRMS_A = [1.0, -3.0077, 3.5001, -1.8096, 0.3407]

@@ -8,11 +8,12 @@ blocks (and short carries) are held; ``repair.resample_ts`` alone loads the whol
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
-import numpy as np
+import lazy_loader
 from pydantic import Field
 
 from sysdiag.acquire.importers import Chunk, Source
@@ -30,6 +31,8 @@ from sysdiag.config.base import StrictModel
 from sysdiag.data import format_ts_pair
 from sysdiag.errors import InputDataError
 
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
+
 _MEDIAN_STEPS = 65536
 _TWO_LEVEL = 0.99  # a channel with more of its samples at its max or min is binary (PRBS, steps)
 _BASELINE = 0.05  # a flat level this close to the mean (fraction of the range) is a rest level
@@ -39,6 +42,20 @@ _TS_MISMATCH = 0.02  # relative difference of median step and given ts tolerated
 #: Below this many samples an import warns (:func:`short_record_note`): too few for most of
 #: what the other commands do with a record.
 SHORT_RECORD_SAMPLES = 500
+
+
+def _ignore_overflow(method):
+    """``method`` run under ``np.errstate(over="ignore", invalid="ignore")``.
+
+    A decorator ``@np.errstate(...)`` would load numpy when this module is imported.
+    """
+
+    @functools.wraps(method)
+    def quiet(*args, **kwargs):
+        with np.errstate(over="ignore", invalid="ignore"):
+            return method(*args, **kwargs)
+
+    return quiet
 
 
 def short_record_note(n: int) -> str:
@@ -173,7 +190,7 @@ class _Rails:
             self.runs[side] += int(sel.sum())
             self.at[side] += int(lens[at].sum())
 
-    @np.errstate(over="ignore", invalid="ignore")
+    @_ignore_overflow
     def clipped(self, mean: float, n: int) -> tuple[int, int, bool]:
         """Samples in flat runs at the rails, the number of such runs, and whether it is binary.
 
@@ -222,7 +239,7 @@ class _Inspector:
         self._values(x)
         self.n += len(t)
 
-    @np.errstate(over="ignore", invalid="ignore")
+    @_ignore_overflow
     def _time(self, t: np.ndarray) -> None:
         bad = ~np.isfinite(t)
         if bad.any():
@@ -288,7 +305,7 @@ class _Inspector:
         self.nonuniform += len(off)
         self.max_dev = max(self.max_dev, float(dev[off].max()))
 
-    @np.errstate(over="ignore", invalid="ignore")
+    @_ignore_overflow
     def _values(self, x: np.ndarray) -> None:
         fin = np.isfinite(x)
         if not fin.all():

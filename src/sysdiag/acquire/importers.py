@@ -8,19 +8,21 @@ of time stamps, inputs and outputs; nothing is loaded whole unless the format re
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
-import numpy as np
-from pydantic import Field, field_validator, model_validator
+import lazy_loader
+from pydantic import AfterValidator, Field, field_validator, model_validator
 
-from sysdiag.acquire.units import QUANTITY_OF_UNIT, unit_from_name
+from sysdiag.acquire.scaling import ScaleSpec, apply_scale, parse_scale
+from sysdiag.acquire.units import QUANTITY_OF_UNIT, normalize_unit, unit_from_name
 from sysdiag.config.base import StrictModel
 from sysdiag.data import QUANTITIES, Channel, column_name
 from sysdiag.errors import ConfigError, InputDataError, SysdiagError
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 FORMATS = ("csv", "hdf5", "mat", "tdms", "lvm", "npy")
 SUFFIXES = {
@@ -34,6 +36,11 @@ SUFFIXES = {
     ".lvm": "lvm",
     ".npy": "npy",
 }
+
+
+def _valid_scale(value: str | float) -> str | float:
+    parse_scale(value)
+    return value
 
 
 class ImportConfig(StrictModel):
@@ -51,6 +58,13 @@ class ImportConfig(StrictModel):
     time_scale : float
         Seconds per unit of the time column (e.g. 1e-3 for ms, the sample time for a sample
         counter); multiplies the time stamps read from the file.
+    units, quantities : dict of str to str
+        Unit and quantity per column name or selector; they override the file's attributes
+        and the name's unit suffix.
+    scale : dict of str to str or float
+        Sensor sensitivity or unit scaling per column name or selector, into SI units:
+        ``{accel_raw: 100mV/g, disp: mm, force: 2.5N/V, u: 2.5}``
+        (:mod:`sysdiag.acquire.scaling`).
     """
 
     path: str
@@ -64,6 +78,9 @@ class ImportConfig(StrictModel):
     outputs: list[str | int] = Field(default_factory=list)
     units: dict[str, str] = Field(default_factory=dict)
     quantities: dict[str, str] = Field(default_factory=dict)
+    scale: dict[str, Annotated[str | float, AfterValidator(_valid_scale)]] = Field(
+        default_factory=dict
+    )
     delimiter: str | None = None
     comment: str = "#"
     chunk_size: int = Field(default=65536, ge=1)
@@ -141,7 +158,11 @@ class Source:
         Default block length of :meth:`iter_chunks`.
     meta : dict
         Provenance: ``format``, ``columns`` (file labels of inputs then outputs),
-        ``time_column``, and for checked sources ``quality``.
+        ``time_column``, for imported files ``import_channels`` (per channel its ``column``,
+        ``name``, ``unit``, ``quantity``, ``unit_from``: where the column's unit came from,
+        ``given`` (command line or config), ``file``, ``name`` (suffix), ``system`` or None,
+        and any ``scale`` record of :mod:`sysdiag.acquire.scaling`), and for checked sources
+        ``quality``.
     """
 
     path: str | None
@@ -274,13 +295,17 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
     Source
         With ``ts`` from ``cfg.ts`` or the file (``Delta_X``, ``wf_increment``, a ``ts`` or
         ``Fs`` attribute or variable), ``n_samples`` when the format knows it; time stamps read
-        from a time column are multiplied by ``cfg.time_scale``.
+        from a time column are multiplied by ``cfg.time_scale``; channels in ``cfg.scale``
+        scaled into SI units.
 
     Raises
     ------
     InputDataError
         Missing or unreadable file, unknown format, missing column (with the closest name),
         no time column and no sample time, and (during iteration) text in a numeric column.
+    ConfigError
+        A scale for no imported channel, or one that clashes with the channel's unit or
+        quantity (a sensitivity for a channel not in volts).
     """
     label = str(cfg.path)
     p = Path(cfg.path)
@@ -303,10 +328,14 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
         )
     nu = len(cfg.inputs)
     sels = [*cfg.inputs, *cfg.outputs]
-    chans = [
-        _channel(sel, lab, "input" if i < nu else "output", cfg, plan.units, channels)
+    _check_scale_keys(cfg, sels, plan.labels)
+    resolved = [
+        _channel(sel, lab, "input" if i < nu else "output", cfg, plan, channels)
         for i, (sel, lab) in enumerate(zip(sels, plan.labels, strict=True))
     ]
+    chans = [ch for ch, _, _ in resolved]
+    factors = np.array([factor for _, factor, _ in resolved], dtype=float)
+    scaled = bool(np.any(factors != 1.0))
     t0, blocks, scale = plan.t0, plan.blocks, cfg.time_scale
 
     def reader(size: int) -> Iterator[Chunk]:
@@ -315,6 +344,9 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
                 t = t0 + ts * np.arange(row0, row0 + data.shape[0], dtype=float)
             elif scale != 1.0:
                 t = np.asarray(t, dtype=float) * scale
+            if scaled:
+                # a new array: a reader may hand out views of data it keeps between passes
+                data = data * factors
             yield Chunk(np.asarray(t, dtype=float), data[:, :nu], data[:, nu:])
 
     meta = {
@@ -323,6 +355,7 @@ def open_source(cfg: ImportConfig, channels: dict[str, Channel] | None = None) -
         "columns": list(plan.labels),
         "time_column": plan.time_label,
         **plan.meta,
+        "import_channels": [info for _, _, info in resolved],
     }
     return Source(label, chans[:nu], chans[nu:], ts, plan.n, reader, cfg.chunk_size, meta)
 
@@ -353,20 +386,92 @@ def _reader(fmt: str):
     return open_tdms
 
 
-def _channel(sel, label: str, role: str, cfg: ImportConfig, file_units: dict, channels) -> Channel:
-    channels = channels or {}
-    for key in (str(sel), label):
-        if key in channels:
-            return dataclasses.replace(channels[key], role=role)
-    unit = cfg.units.get(label, cfg.units.get(str(sel), file_units.get(label, "")))
-    quantity = cfg.quantities.get(label, cfg.quantities.get(str(sel)))
-    name = label
+def _check_scale_keys(cfg: ImportConfig, sels: list, labels: list[str]) -> None:
+    known = {str(k) for k in [*sels, *labels]}
+    for key in cfg.scale:
+        if key not in known:
+            from sysdiag.acquire.formats.common import did_you_mean, listing
+
+            raise ConfigError(
+                f"--scale {key} (acquire.import.scale): '{key}' is not an imported channel "
+                f"(inputs and outputs: {listing(labels)}{did_you_mean(key, labels)})"
+            )
+
+
+def _first(mapping: dict, keys: tuple[str, ...]):
+    return next((mapping[k] for k in keys if k in mapping), None)
+
+
+def _file_quantity(text) -> str | None:
+    q = str(text or "").strip().lower().replace(" ", "_").replace("-", "_")
+    return q if q in QUANTITIES and q != "other" else None
+
+
+def _channel(sel, label: str, role: str, cfg: ImportConfig, plan, channels):
+    """The channel of one selected column, its scale factor and its provenance.
+
+    Unit precedence: the system block's channel, then ``cfg.units`` (command line or config),
+    then the file's attributes, then the name's unit suffix. A scale then converts it to SI.
+    """
+    system = _first(channels or {}, (str(sel), label))
+    given_unit = _first(cfg.units, (label, str(sel)))
+    given_quantity = _first(cfg.quantities, (label, str(sel)))
     from_name = unit_from_name(label)
-    if not unit and from_name is not None:
-        name, unit, named_quantity = from_name
-        quantity = quantity or named_quantity
+    if system is not None:
+        name, unit, quantity, origin = system.name, system.unit, system.quantity, "system"
     else:
-        suffix = column_name("", unit)
-        if unit and name.endswith(suffix) and len(name) > len(suffix):
-            name = name[: -len(suffix)]
-    return Channel(name, unit, quantity or QUANTITY_OF_UNIT.get(unit, "other"), role)
+        file_unit = normalize_unit(plan.units.get(label, ""))
+        name, unit, origin = label, "", None
+        if given_unit:
+            unit, origin = given_unit, "given"
+        elif file_unit:
+            unit, origin = file_unit, "file"
+        elif from_name is not None:
+            unit, origin = from_name[1], "name"
+        if from_name is not None and from_name[1] == unit:
+            name = from_name[0]
+        else:
+            suffix = column_name("", unit)
+            if unit and name.endswith(suffix) and len(name) > len(suffix):
+                name = name[: -len(suffix)]
+        quantity = (
+            given_quantity
+            or (_file_quantity(plan.quantities.get(label)) if origin in ("file", None) else None)
+            or QUANTITY_OF_UNIT.get(unit)
+            or (from_name[2] if from_name is not None and origin == "name" else None)
+            or "other"
+        )
+    info: dict = {"column": label, "name": name, "unit_from": origin}
+    factor = 1.0
+    spec_key = next((k for k in (label, str(sel)) if k in cfg.scale), None)
+    if spec_key is not None:
+        spec = parse_scale(cfg.scale[spec_key])
+        unit, quantity, factor, info["scale"] = _scaled(
+            spec, spec_key, unit, quantity, origin, given_unit, given_quantity
+        )
+    info |= {"unit": unit, "quantity": quantity}
+    return Channel(name, unit, quantity, role), factor, info
+
+
+def _scaled(spec: ScaleSpec, key: str, unit: str, quantity: str, origin, given_unit, given_q):
+    """(unit, quantity, factor, record) of a channel after its scale; ConfigError if it clashes."""
+
+    def clash(reason: str) -> ConfigError:
+        return ConfigError(f"--scale {key}:{spec.text} (acquire.import.scale): {reason}")
+
+    if spec.kind == "unit" and origin == "given" and normalize_unit(unit) != spec.unit:
+        raise clash(f"the channel's unit is given as '{unit}', the scale says '{spec.unit}'")
+    try:
+        result = apply_scale(spec, "" if origin == "system" else unit)
+    except ValueError as exc:
+        raise clash(str(exc)) from None
+    if result.quantity is None:
+        return unit, quantity, result.factor, result.record
+    if origin == "system":
+        if unit and unit != result.unit:
+            raise clash(f"it gives {result.unit} but the system channel is in '{unit}'")
+        if quantity not in ("other", result.quantity):
+            raise clash(f"it gives {result.quantity} but the system channel is a {quantity}")
+    elif given_q and given_q not in (result.quantity, QUANTITY_OF_UNIT.get(unit)):
+        raise clash(f"it gives {result.quantity} but the quantity is given as {given_q}")
+    return result.unit, result.quantity, result.factor, result.record

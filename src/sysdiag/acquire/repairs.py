@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
-import numpy as np
+import lazy_loader
 from pydantic import Field
 
 from sysdiag.config.base import StrictModel
 
-Blocks = Iterator[tuple[np.ndarray, np.ndarray]]
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
+
+Blocks = Iterator[tuple["np.ndarray", "np.ndarray"]]  # strings: np is loaded on first use
 _EMIT = 65536
 
 

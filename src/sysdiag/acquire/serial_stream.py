@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Literal
 
-import numpy as np
+import lazy_loader
 from pydantic import Field, model_validator
 
 from sysdiag.acquire.importers import Source
@@ -19,6 +19,8 @@ from sysdiag.acquire.timebase import fit_sample_time
 from sysdiag.config.base import StrictModel
 from sysdiag.data import Channel
 from sysdiag.errors import ConfigError, InputDataError
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 _MAX_LINE = 4096
 _MAX_BAD_RUN = 100

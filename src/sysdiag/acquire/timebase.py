@@ -16,7 +16,9 @@ the first one so that large absolute times keep their precision.
 
 from __future__ import annotations
 
-import numpy as np
+import lazy_loader
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 #: Relative deviation of a time step from the median step within which the stamps are uniform
 #: (the default of ``acquire.checks.time_tolerance``).

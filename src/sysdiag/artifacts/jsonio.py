@@ -6,7 +6,9 @@ import json
 import math
 from typing import Any
 
-import numpy as np
+import lazy_loader
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 FLOAT_DIGITS = 12
 
@@ -21,24 +23,30 @@ def to_jsonable(obj: Any) -> Any:
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [to_jsonable(v) for v in obj]
+    if obj is None or isinstance(obj, (str, bool)) or type(obj) is int:
+        return obj  # plain values are tested first: they need no numpy
+    if isinstance(obj, float):
+        return _float(obj)
     if isinstance(obj, np.ndarray):
         return to_jsonable(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
+    if isinstance(obj, np.bool_):
         return bool(obj)
     if isinstance(obj, (int, np.integer)):
         return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        x = float(obj)
-        if not math.isfinite(x):
-            return None
-        return float(f"{x:.{FLOAT_DIGITS}g}")
+    if isinstance(obj, np.floating):
+        return _float(obj)
     if isinstance(obj, complex | np.complexfloating):
         return [to_jsonable(obj.real), to_jsonable(obj.imag)]
     if hasattr(obj, "to_dict"):
         return to_jsonable(obj.to_dict())
-    if obj is None or isinstance(obj, str):
-        return obj
     return str(obj)
+
+
+def _float(obj) -> float | None:
+    x = float(obj)
+    if not math.isfinite(x):
+        return None
+    return float(f"{x:.{FLOAT_DIGITS}g}")
 
 
 def dumps(obj: Any) -> str:

@@ -1,4 +1,8 @@
-"""The model artifact: JSON with the envelope and :meth:`sysdiag.model.types.Model.to_dict`."""
+"""The model artifact: JSON with the envelope and :meth:`sysdiag.model.types.Model.to_dict`.
+
+The MATLAB export (:func:`export_mat`) carries that same JSON next to the MATLAB variables, so
+every command that reads a model (:func:`read_model`) also reads a ``.mat`` written by sysdiag.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from sysdiag import __version__
 from sysdiag.artifacts.atomic import (
     DATASET_SUFFIXES,
     JSON_SUFFIXES,
+    MAT_SUFFIXES,
     check_output_file,
     write_text_atomic,
 )
@@ -43,28 +48,44 @@ def read_artifact_json(path: str | os.PathLike, kind: str) -> dict:
         payload = json.loads(p.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputDataError(f"{p}: not a JSON artifact ({type(exc).__name__})") from exc
-    if not isinstance(payload, dict) or not isinstance(payload.get("envelope"), dict):
-        raise InputDataError(f"{p}: not a sysdiag artifact (no envelope)")
-    check_envelope(payload["envelope"], kind, p)
+    _check_envelope_of(payload, kind, p)
     return payload
 
 
+def _check_envelope_of(payload, kind: str, p) -> None:
+    if not isinstance(payload, dict) or not isinstance(payload.get("envelope"), dict):
+        raise InputDataError(f"{p}: not a sysdiag artifact (no envelope)")
+    check_envelope(payload["envelope"], kind, p)
+
+
 def read_model(path: str | os.PathLike) -> tuple[Model, dict]:
-    """Read a model artifact; returns the model and its envelope.
+    """Read a model artifact (.json, or a .mat written by :func:`export_mat`).
 
     The file is checked as it is now (it may have been edited by hand): the public fields are
     present and of their types, ``parameters`` and ``orders`` agree with the polynomial or
     state-space blocks the model is rebuilt from, and the covariance is square over the
-    parameters.
+    parameters. A ``.mat`` is read by :func:`read_model_mat`.
+
+    Returns
+    -------
+    tuple of (Model, dict)
+        The model and its envelope.
 
     Raises
     ------
     InputDataError
         One line naming the file and the field at fault.
     """
+    if Path(path).suffix.lower() in MAT_SUFFIXES:
+        return read_model_mat(path)
+    payload = read_artifact_json(path, "model")
+    return _model_from_payload(payload, path), payload["envelope"]
+
+
+def _model_from_payload(payload: dict, path) -> Model:
+    """The checked model of a model artifact's content (envelope already checked)."""
     import numpy as np
 
-    payload = read_artifact_json(path, "model")
     _check_fields(payload, path)
     model = Model.from_dict(payload, source=str(path))
     try:
@@ -74,7 +95,7 @@ def read_model(path: str | os.PathLike) -> tuple[Model, dict]:
         raise InputDataError(
             f"{path}: malformed model ({type(exc).__name__}: {_short(exc)})"
         ) from exc
-    return model, payload["envelope"]
+    return model
 
 
 def _short(exc: BaseException) -> str:
@@ -202,36 +223,62 @@ def _check_consistent(payload: dict, model: Model, path) -> None:
             )
 
 
-def export_mat(path: str | os.PathLike, model: Model) -> Path:
-    """Export a model for MATLAB: ``num``/``den`` cell arrays per channel pair and ``A,B,C,D``.
+#: The MAT-file variable holding the model artifact's JSON (envelope included), for read-back.
+MAT_MODEL_VAR = "sysdiag_model_json"
+#: Matrices of a read-back export must equal the realisation of its JSON model to this
+#: (relative to the largest entry): they are computed from that same rounded model.
+MAT_MATRIX_RTOL = 1e-9
+MAT_EXPORT_HINT = "export it with `sysdiag identify ... --export model.mat`"
 
-    Written atomically with :func:`scipy.io.savemat`; ``Ts`` holds the sample time. The header
-    text, where savemat puts the creation time, is replaced by a fixed one
-    (:data:`MAT_HEADER`), so the same model gives a byte-identical file.
+
+def export_mat(path: str | os.PathLike, model: Model, envelope: dict | None = None) -> Path:
+    """Export a model for MATLAB, with everything needed to read it back as a sysdiag model.
+
+    Variables (cell arrays are ``ny x nu`` unless said otherwise; polynomials in descending
+    powers of ``z``, numerator and denominator of the same length):
+
+    * ``num``, ``den``: the deterministic part ``G``, one pair per output/input;
+    * ``A, B, C, D, K``: the innovations form ``x+ = A x + B u + K e``, ``y = C x + D u + e``
+      (:func:`sysdiag.model.realize.realize`, computed without python-control), e.g.
+      ``idss(A, B, C, D, K, zeros(nx, 1), Ts)``;
+    * ``noise_num``, ``noise_den`` (``ny x ny``): the noise model ``H``; ``NoiseVariance``
+      (``ny x ny``, empty when not known);
+    * ``Ts``, ``structure``, ``orders`` (a struct: ``na, nc, nd`` per output and ``nb, nf, nk``
+      per output and input, or ``nx``);
+    * ``InputName``, ``InputUnit``, ``OutputName``, ``OutputUnit`` (column cells);
+    * ``ParameterNames``, ``ParameterValues``, ``ParameterStd``, ``Covariance``;
+    * :data:`MAT_MODEL_VAR`: the model artifact's JSON with `envelope`
+      (:func:`read_model_mat` rebuilds the model from it).
+
+    Every variable is computed from the model as the JSON holds it (floats rounded as in
+    every artifact), so the numbers agree with the read-back model. Written atomically with
+    :func:`scipy.io.savemat`; the header text, where savemat puts the creation time, is replaced
+    by a fixed one (:data:`MAT_HEADER`), so the same model gives a byte-identical file.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.mat`` file.
+    model : Model
+        Polynomial or state-space model, any number of inputs and outputs.
+    envelope : dict, optional
+        The model artifact's envelope (a bare model envelope without inputs by default).
+
+    Returns
+    -------
+    Path
+        The file written.
     """
-    import numpy as np
     import scipy.io
 
     from sysdiag.artifacts.atomic import atomic_output
+    from sysdiag.artifacts.envelope import make_envelope
+    from sysdiag.artifacts.jsonio import dumps_compact
 
-    ny, nu = model.n_outputs, model.n_inputs
-    num = np.empty((ny, nu), dtype=object)
-    den = np.empty((ny, nu), dtype=object)
-    for i in range(ny):
-        for j in range(nu):
-            n_, d_ = model.transfer(i, j)
-            num[i, j], den[i, j] = np.atleast_2d(n_), np.atleast_2d(d_)
-    ss = _state_space(model)
-    content = {
-        "num": num,
-        "den": den,
-        "Ts": model.ts,
-        "structure": model.structure,
-        "A": ss[0],
-        "B": ss[1],
-        "C": ss[2],
-        "D": ss[3],
-    }
+    payload = {"envelope": envelope or make_envelope("model"), **model.to_dict()}
+    text = dumps_compact(payload)
+    content = _mat_content(Model.from_dict(json.loads(text), source=str(path)))
+    content[MAT_MODEL_VAR] = text
     with atomic_output(path) as tmp:
         with open(tmp, "wb") as fh:
             scipy.io.savemat(fh, content)
@@ -240,10 +287,142 @@ def export_mat(path: str | os.PathLike, model: Model) -> Path:
     return Path(path)
 
 
-def _state_space(model: Model):
-    if model.ss is not None:
-        return model.ss.A, model.ss.B, model.ss.C, model.ss.D
-    import control
+def _cells(grid, rows: int, cols: int):
+    import numpy as np
 
-    sys_ = control.ss(model.to_control())
-    return sys_.A, sys_.B, sys_.C, sys_.D
+    out = np.empty((rows, cols), dtype=object)
+    for i in range(rows):
+        for j in range(cols):
+            out[i, j] = np.atleast_2d(np.asarray(grid[i][j], dtype=float))
+    return out
+
+
+def _text_cells(values: list[str]):
+    import numpy as np
+
+    out = np.empty((len(values), 1), dtype=object)
+    for i, v in enumerate(values):
+        out[i, 0] = v
+    return out
+
+
+def _mat_content(model: Model) -> dict:
+    """The MATLAB variables of :func:`export_mat` but the JSON, in a fixed order."""
+    import numpy as np
+
+    from sysdiag.model.realize import noise_transfer, realize
+
+    ny, nu = model.n_outputs, model.n_inputs
+    pairs = [[model.transfer(i, j) for j in range(nu)] for i in range(ny)]
+    noise = noise_transfer(model)
+    ss = realize(model)
+    nv = np.asarray(model.noise_variance, dtype=float).ravel()  # per output, or ny x ny
+    noise_cov = np.diag(nv) if nv.size == ny else nv.reshape(ny, ny) if nv.size else nv
+    if model.poly is not None:
+        o = [b.poly_orders for b in model.poly]
+        orders = {
+            "na": np.array([[b.na] for b in o]),
+            "nb": np.array([list(b.nb) for b in o]),
+            "nc": np.array([[b.nc] for b in o]),
+            "nd": np.array([[b.nd] for b in o]),
+            "nf": np.array([list(b.nf) for b in o]),
+            "nk": np.array([list(b.nk) for b in o]),
+        }
+    else:
+        orders = {"nx": np.array([[model.ss.A.shape[0]]])}
+    std = model.standard_errors()
+    theta = model.parameter_vector()
+    return {
+        "num": _cells([[p[0] for p in row] for row in pairs], ny, nu),
+        "den": _cells([[p[1] for p in row] for row in pairs], ny, nu),
+        "Ts": float(model.ts),
+        "structure": model.structure,
+        "A": ss.A,
+        "B": ss.B,
+        "C": ss.C,
+        "D": ss.D,
+        "K": ss.K,
+        "noise_num": _cells([[p[0] for p in row] for row in noise], ny, ny),
+        "noise_den": _cells([[p[1] for p in row] for row in noise], ny, ny),
+        "NoiseVariance": noise_cov.reshape(ny, ny) if nv.size else np.zeros((0, 0)),
+        "orders": orders,
+        "InputName": _text_cells([c.name for c in model.inputs]),
+        "InputUnit": _text_cells([c.unit for c in model.inputs]),
+        "OutputName": _text_cells([c.name for c in model.outputs]),
+        "OutputUnit": _text_cells([c.unit for c in model.outputs]),
+        "ParameterNames": _text_cells(model.parameter_names()),
+        "ParameterValues": theta.reshape(-1, 1),
+        "ParameterStd": np.zeros((0, 1)) if std is None else std.reshape(-1, 1),
+        "Covariance": np.zeros((0, 0)) if model.covariance is None else model.covariance,
+    }
+
+
+def read_model_mat(path: str | os.PathLike) -> tuple[Model, dict]:
+    """Read a model back from a ``.mat`` written by :func:`export_mat`.
+
+    The model is rebuilt from the JSON in :data:`MAT_MODEL_VAR`, checked as :func:`read_model`
+    checks a JSON model, and its realisation compared with the file's ``Ts, A, B, C, D, K`` (a
+    file whose matrices were edited outside sysdiag is refused rather than half-believed).
+
+    Parameters
+    ----------
+    path : path-like
+        A ``.mat`` file written by ``sysdiag identify --export``.
+
+    Returns
+    -------
+    tuple of (Model, dict)
+        The model and its envelope.
+
+    Raises
+    ------
+    InputDataError
+        Not a readable MAT-file, a MAT-file without the sysdiag model JSON, a malformed model,
+        or matrices that do not match the JSON; one line naming the file and the variable.
+    """
+    import numpy as np
+    import scipy.io
+
+    from sysdiag.model.realize import realize
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputDataError(f"{p}: no such file")
+    names = [MAT_MODEL_VAR, "Ts", "A", "B", "C", "D", "K"]
+    try:
+        content = scipy.io.loadmat(p, variable_names=names)
+    except Exception as exc:  # scipy raises many types on a damaged or foreign file
+        raise InputDataError(
+            f"{p}: not a readable MAT-file ({type(exc).__name__})", hint=MAT_EXPORT_HINT
+        ) from exc
+    raw = content.get(MAT_MODEL_VAR)
+    if raw is None:
+        raise InputDataError(
+            f"{p}: has no variable '{MAT_MODEL_VAR}': reading a .mat as a model needs the model "
+            "JSON written by sysdiag identify",
+            hint=MAT_EXPORT_HINT,
+        )
+    if not isinstance(raw, np.ndarray) or raw.dtype.kind != "U" or raw.size != 1:
+        raise InputDataError(f"{p}: variable '{MAT_MODEL_VAR}' must be one line of text")
+    try:
+        payload = json.loads(str(raw.item()))
+    except json.JSONDecodeError as exc:
+        raise InputDataError(f"{p}: variable '{MAT_MODEL_VAR}' is not JSON ({exc.msg})") from exc
+    _check_envelope_of(payload, "model", p)
+    model = _model_from_payload(payload, p)
+    expected = realize(model)
+    for name in ("Ts", "A", "B", "C", "D", "K"):
+        want = np.atleast_2d(model.ts if name == "Ts" else getattr(expected, name))
+        got = content.get(name)
+        scale = float(np.max(np.abs(want), initial=0.0))
+        if (
+            got is None
+            or got.dtype.kind not in "fiu"
+            or got.shape != want.shape
+            or np.max(np.abs(got - want), initial=0.0) > MAT_MATRIX_RTOL * scale
+        ):
+            raise InputDataError(
+                f"{p}: variable '{name}' does not match the model JSON it was exported with",
+                hint="re-export the model rather than editing the .mat",
+            )
+    return model, payload["envelope"]

@@ -13,7 +13,7 @@ from sysdiag.cli.options import (
     output_options,
     schema_choice,
 )
-from sysdiag.cli.views.format import number
+from sysdiag.cli.views.format import count, duration, number
 
 
 @click.command("acquire")
@@ -40,6 +40,16 @@ from sysdiag.cli.views.format import number
     multiple=True,
     metavar="NAME[:QUANTITY[:UNIT]]",
     help="Output column/dataset/variable/channel of the imported file (repeatable), as --input.",
+)
+@click.option(
+    "--scale",
+    "scale_specs",
+    multiple=True,
+    metavar="NAME:SPEC",
+    help="Scale an imported channel into SI units (repeatable): a sensor sensitivity, the "
+    "column in volts (accel_raw:100mV/g), a gain (force:2.5N/V), the column's unit "
+    "(disp:mm, accel:g, f:lbf) or a plain factor (u:2.5). The dataset records the scale "
+    "(see sysdiag.acquire.scaling).",
 )
 @click.option("--time", "time_col", metavar="NAME", help="Time column of the imported file.")
 @click.option("--ts", type=float, help="Sample time in s (import, or the system's).")
@@ -85,15 +95,19 @@ def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_va
     $ sysdiag acquire -c configs/nozzle.yaml -o runs/nozzle/data.h5
     A validation record from a named experiment:
     $ sysdiag acquire -c configs/trms.yaml -e validation_3211 -o runs/trms/valid_3211.h5
-    Import a CSV with flags alone, or a headerless text file by column index:
-    $ sysdiag acquire --from rec.csv --input force_N --output accel_m_s2 --ts 0.002 -o data.h5
-    $ sysdiag acquire --from dryer.dat --input 0 --output 1 --ts 0.08 -o dryer.h5
-    A row of a 2-D MATLAB variable (the F-16 ground vibration test):
-    $ sysdiag acquire --from F16Data_SineSw_Level1.mat --input Force --output Acceleration:0 \
-          -o f16.h5
+    Import a CSV with flags alone (units from the column names), a headerless text file by
+    column index (the DaISy dryer), a row of a 2-D MATLAB variable:
+    $ sysdiag acquire --from examples/rig_raw.csv --input force_N --output disp_mm \\
+          -o rig/disp.h5
+    $ sysdiag acquire --from examples/dryer.dat --input 0 --output 1 --ts 0.08 -o dryer.h5
+    $ sysdiag acquire --from examples/shaker.mat --input Force --output Acceleration:0 \\
+          --ts 0.0025 -o shaker.h5
+    An accelerometer recorded in volts (100 mV/g) and a displacement in mm, stored in SI:
+    $ sysdiag acquire --from examples/rig_raw.csv --input force_N --output accel_raw \\
+          --output disp_mm --scale accel_raw:100mV/g --scale disp_mm:mm -o rig/data.h5
     An excitation only, for a signal generator:
     $ sysdiag acquire --signal prbs --ts 0.01 --duration 20 -o prbs.csv
-    Stream a microcontroller's 't,u,y' lines for 10 s:
+    Stream a microcontroller's 't,u,y' lines for 10 s (needs the device):
     $ sysdiag acquire --serial /dev/ttyACM0 --baud 115200 --duration 10 -o live.h5
     """
     from sysdiag.config.loader import load_config
@@ -111,10 +125,16 @@ def acquire(config_path, overrides, out_path, experiment, out: Output, **flag_va
 
 
 def _channel_specs(specs) -> list[tuple[str, str | None, str | None]]:
-    """``NAME[:QUANTITY[:UNIT]]`` items as ``(name, quantity, unit)``."""
+    """``NAME[:QUANTITY[:UNIT]]`` items as ``(name, quantity, unit)``.
+
+    ``NAME`` may be one signal of a 2-D array, ``var:i`` (a field of digits is an index).
+    """
     out = []
     for spec in specs:
-        name, quantity, unit = (str(spec).split(":", 2) + [None, None])[:3]
+        fields = str(spec).split(":")
+        if len(fields) > 1 and fields[1].isdigit():
+            fields[:2] = [f"{fields[0]}:{fields[1]}"]
+        name, quantity, unit = ([*fields[:2], ":".join(fields[2:])] + [None, None])[:3]
         if not name:
             from sysdiag.errors import UsageError
 
@@ -123,11 +143,30 @@ def _channel_specs(specs) -> list[tuple[str, str | None, str | None]]:
     return out
 
 
+def _scale_specs(specs) -> dict[str, str]:
+    """``NAME:SPEC`` items of ``--scale`` as ``{name: spec}``, each spec checked."""
+    from sysdiag.acquire.scaling import parse_scale
+    from sysdiag.errors import UsageError
+
+    out = {}
+    for item in specs:
+        name, _, spec = str(item).rpartition(":")
+        if not name.strip() or not spec.strip():
+            raise UsageError(f"--scale {item!r}: expected NAME:SPEC (e.g. accel:100mV/g)")
+        try:
+            parse_scale(spec)
+        except ValueError as exc:
+            raise UsageError(f"--scale {name}:{spec}: {exc}") from None
+        out[name.strip()] = spec.strip()
+    return out
+
+
 def _flag_overrides(
     *,
     from_path,
     input_cols,
     output_cols,
+    scale_specs,
     time_col,
     ts,
     file_format,
@@ -148,10 +187,12 @@ def _flag_overrides(
     A flag given as 0 or an empty name counts as not given. The last source flag wins
     (``--signal`` over ``--serial`` over ``--from``).
     """
-    if not from_path and (input_cols or output_cols or time_col or file_format):
+    if not from_path and (input_cols or output_cols or scale_specs or time_col or file_format):
         from sysdiag.errors import UsageError
 
-        raise UsageError("--input/--output/--time/--format name columns of a file given by --from")
+        raise UsageError(
+            "--input/--output/--scale/--time/--format name columns of a file given by --from"
+        )
     flags: dict[str, object] = {}
     if from_path:
         inputs, outputs = _channel_specs(input_cols), _channel_specs(output_cols)
@@ -163,6 +204,7 @@ def _flag_overrides(
             "acquire.import.outputs": [name for name, _, _ in outputs] or None,
             "acquire.import.quantities": {n: q for n, q, _ in specs if q} or None,
             "acquire.import.units": {n: u for n, _, u in specs if u} or None,
+            "acquire.import.scale": _scale_specs(scale_specs) or None,
             "acquire.import.time": time_col or None,
             "acquire.import.ts": ts,
             "acquire.import.format": file_format or None,
@@ -196,8 +238,8 @@ def _summary_table(result):
     from rich.table import Table
 
     title = (
-        f"{result.path}: {result.n_samples} samples, ts {result.ts:g} s, "
-        f"{result.n_samples * result.ts:g} s ({result.source})"
+        f"{result.path}: {count(result.n_samples)} samples, ts {result.ts:g} s, "
+        f"{duration(result.n_samples * result.ts)} s ({result.source})"
     )
     table = Table(title=title, title_justify="left")
     signals = result.summary.get("signals")
@@ -208,7 +250,7 @@ def _summary_table(result):
         for ch, s in zip(result.inputs, signals, strict=False):
             band = s.get("band_hz") or [None, None]
             table.add_row(
-                ch.column,
+                _label(ch.name, ch.unit),
                 str(s.get("type", "")),
                 f"{number(band[0])} - {number(band[1])}",
                 number(s.get("crest_factor"), ".3f"),
@@ -224,9 +266,18 @@ def _summary_table(result):
         table.add_column("min", justify="right")
         table.add_column("max", justify="right")
         table.add_column("rms", justify="right")
-        for name, st in (quality.get("channels") or {}).items():
-            table.add_row(name, *(number(st.get(key)) for key in ("min", "max", "rms")))
+        # the checks name a channel by its column in the file; the table by name and unit
+        columns = {c["column"]: c for c in result.summary.get("import_channels") or []}
+        for column, st in (quality.get("channels") or {}).items():
+            ch = columns.get(column)
+            label = column if ch is None else _label(ch["name"], ch["unit"])
+            table.add_row(label, *(number(st.get(key)) for key in ("min", "max", "rms")))
         notes = quality.get("repairs", [])
         if notes:
             table.caption = "; ".join(str(n) for n in notes)
     return table
+
+
+def _label(name: str, unit: str) -> str:
+    """A channel as the tables show it: ``accel (m/s^2)`` (its name, and its unit if any)."""
+    return f"{name} ({unit})" if unit else name

@@ -141,11 +141,17 @@ def bode(
     \b
     $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/data.h5 -o runs/nozzle/frf.csv \\
           --plot runs/nozzle
-    $ sysdiag bode model.json -o frf.csv --points 2000 --fmin 1 --fmax 100 \\
-          --confidence-band montecarlo
-    $ sysdiag bode model.json --data run1.h5 --data run2.h5 --nperseg 1024 -o frf.csv \\
+    $ sysdiag bode runs/nozzle/model.json -o runs/nozzle/frf_fine.csv --points 2000 \\
+          --fmin 1 --fmax 100 --confidence-band montecarlo
+    Two records averaged, a shorter segment, exit 3 without a coherent band:
+    $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/data.h5 \\
+          --data runs/nozzle/valid.h5 --nperseg 1024 -o runs/nozzle/frf_avg.csv \\
           --require-coherence --json
-    $ sysdiag bode model.json --data multisine.h5 --method periodic --period 1000 -o frf.csv
+    A multisine of 5 s periods (2500 samples), estimated period by period:
+    $ sysdiag acquire -c configs/nozzle.yaml -o runs/nozzle/multisine.h5 --set \\
+          'acquire.excitation={type: multisine, f_min: 0.2, f_max: 100, period: 5, periods: 4}'
+    $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/multisine.h5 --method periodic \\
+          --period 2500 -o runs/nozzle/frf_periodic.csv
     """
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.bode import run_bode
@@ -204,7 +210,10 @@ def summary_tables(summary: dict) -> list:
     last = len(summary["pairs"]) - 1
     for k, (pair, s) in enumerate(summary["pairs"].items()):
         m, d = s["model"], s.get("data")
-        title = f"{pair}: {summary['structure']} model ({summary['model']}, ts {summary['ts']:g} s)"
+        title = (
+            f"{pair} ({s['unit']}): {summary['structure']} model ({summary['model']}, "
+            f"ts {summary['ts']:g} s)"
+        )
         caption = f"written: {written}" if k == last else None
         table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
         table.add_column("")

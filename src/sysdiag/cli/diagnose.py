@@ -22,7 +22,7 @@ from sysdiag.cli.views.format import number
     "--baseline",
     "baseline_path",
     required=True,
-    help="Healthy baseline model artifact (.json, with parameter covariance).",
+    help="Healthy baseline model artifact (.json, or the .mat of identify --export).",
 )
 @config_options
 @out_option("Diagnosis artifact (.json); with --calibrate the calibrated model (.json).")
@@ -65,10 +65,15 @@ def diagnose(
     $ sysdiag diagnose --baseline runs/nozzle/model.json runs/nozzle/today.h5 \\
           -c configs/nozzle.yaml -o runs/nozzle/diagnosis.json --plot runs/nozzle/diag
     Calibrate the thresholds on healthy records first (writes a calibrated baseline):
-    $ sysdiag diagnose --calibrate healthy/*.h5 --baseline runs/nozzle/model.json \\
+    $ sysdiag acquire -c configs/nozzle.yaml -e validation --seed 21 -o runs/nozzle/healthy_21.h5
+    $ sysdiag acquire -c configs/nozzle.yaml -e validation --seed 22 -o runs/nozzle/healthy_22.h5
+    $ sysdiag diagnose --calibrate runs/nozzle/valid.h5 runs/nozzle/healthy_21.h5 \\
+          runs/nozzle/healthy_22.h5 --baseline runs/nozzle/model.json \\
           -o runs/nozzle/model_calibrated.json
-    Watch a long record for a change with the recursive estimator:
-    $ sysdiag diagnose --online --baseline model.json long.h5 -o diagnosis.json
+    Watch a 30 s record, stiffness 2 % low from t = 10 s, with the recursive estimator:
+    $ sysdiag acquire -c configs/nozzle.yaml -e stiffness_fault_online -o runs/nozzle/online.h5
+    $ sysdiag diagnose --online --baseline runs/nozzle/model.json runs/nozzle/online.h5 \\
+          -c configs/nozzle.yaml -o runs/nozzle/diagnosis_online.json
     """
     from sysdiag.config.loader import load_config
     from sysdiag.errors import VerdictFailure
@@ -115,8 +120,10 @@ def _diagnosis_table(diag):
 
     table = Table(title=f"diagnosis: {diag.verdict}")
     table.add_column("dataset", overflow="fold")
-    for col in ("verdict", "fault (95 % interval)", "detectors", "alarm at"):
-        table.add_column(col)
+    table.add_column("verdict", no_wrap=True)
+    table.add_column("fault (95 % interval)", no_wrap=True)  # a fault and its interval read as one
+    table.add_column("detectors")
+    table.add_column("alarm at", no_wrap=True)
     for d in diag.datasets:
         faults = "\n".join(f.label() for f in d.faults) or "-"
         alarm = d.alarm_time

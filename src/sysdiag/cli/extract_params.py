@@ -82,9 +82,9 @@ def extract_params(
     $ sysdiag extract-params runs/nozzle/frf_data.csv --template lscf --fmin 2 --fmax 40 \\
           -o runs/nozzle/lscf.json --plot runs/nozzle/plots
     A user template on time data:
-    $ sysdiag extract-params data.h5 --template linear \\
+    $ sysdiag extract-params rig/data.h5 --template linear \\
           --set 'extract_params.equation=force = m*d2(disp)/dt2 + c*d(disp)/dt + k*disp' \\
-          -o params.json
+          -o rig/params_linear.json
 
     The sdof template needs the output's quantity: --quantity, the model's output channel,
     or its quantity in the config's system.outputs; nothing is assumed.

@@ -15,9 +15,31 @@ from sysdiag.cli.options import (
 )
 
 
-def _orders(flag: str, value: str | None):
-    """``"2"`` -> 2, ``"2,3"`` -> [2, 3] (one entry per input)."""
+def _candidates(value: str | None) -> list[str] | None:
+    """``"oe,arx"`` -> ``["oe", "arx"]`` (the schema checks the names)."""
     if value is None:
+        return None
+    return [p.strip().lower() for p in value.split(",") if p.strip()]
+
+
+def _range(flag: str, value: str | None) -> list[int] | None:
+    """``"1:6"`` -> [1, 6], the inclusive range of an order search; None for anything else."""
+    if value is None or ":" not in value:
+        return None
+    low, _, high = value.partition(":")
+    try:
+        bounds = [int(low), int(high)]
+    except ValueError as exc:
+        from sysdiag.errors import UsageError
+
+        raise UsageError(f"--{flag}: '{value}' is not a range LOW:HIGH of integers") from exc
+    return bounds
+
+
+def _orders(flag: str, value: str | None):
+    """``"2"`` -> 2, ``"2,3"`` -> [2, 3] (one entry per input); a range ``"1:6"`` is not an
+    order but a search (:func:`_range`), so None here."""
+    if value is None or ":" in value:
         return None
     parts = [p.strip() for p in value.split(",")]
     try:
@@ -35,15 +57,39 @@ def _orders(flag: str, value: str | None):
 @click.argument("data", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @config_options
 @out_option("Model artifact to write (.json).")
-@click.option("--structure", type=schema_choice("identify.structure"), help="Model structure.")
-@click.option("--na", help="Order of A.")
-@click.option("--nb", help="Order of B (one integer, or a comma list per input).")
-@click.option("--nc", help="Order of C.")
-@click.option("--nd", help="Order of D.")
-@click.option("--nf", help="Order of F (integer or comma list per input).")
-@click.option("--nk", help="Input delay in samples (integer or comma list per input).")
+@click.option(
+    "--structure",
+    type=schema_choice("identify.structure"),
+    help="Model structure (default auto: chosen on held-out data, unless orders are given).",
+)
+@click.option(
+    "--candidates",
+    help="Automatic mode: the families tried, a comma list of arx, oe, armax, bj, moesp "
+    "(identify.auto.candidates; default all).",
+)
+@click.option("--na", help="Order of A, or a range LOW:HIGH to search (implies --grid).")
+@click.option("--nb", help="Order of B (one integer, a comma list per input, or LOW:HIGH).")
+@click.option("--nc", help="Order of C (or LOW:HIGH).")
+@click.option("--nd", help="Order of D (or LOW:HIGH).")
+@click.option("--nf", help="Order of F (integer, comma list per input, or LOW:HIGH).")
+@click.option("--nk", help="Input delay in samples (integer, comma list per input, or LOW:HIGH).")
 @click.option("--order", type=int, help="State dimension of a subspace model.")
-@click.option("--grid", is_flag=True, help="Search the orders of identify.grid (ARX).")
+@click.option(
+    "--forgetting",
+    type=float,
+    help="Forgetting factor of recursive estimation, 0 < lambda <= 1 (identify.forgetting).",
+)
+@click.option(
+    "--stabilize",
+    is_flag=True,
+    help="Subspace model: reflect poles outside the unit circle to 1/conj(p) and refit B, D "
+    "(identify.stabilize); the model's warnings say so.",
+)
+@click.option(
+    "--grid",
+    is_flag=True,
+    help="Search the orders of identify.grid (ARX, IV, OE, ARMAX, BJ; alone: ARX).",
+)
 @click.option(
     "--estimate-delay",
     "estimate_delays",
@@ -53,7 +99,8 @@ def _orders(flag: str, value: str | None):
 @file_option(
     "--export",
     "export_path",
-    help="Also export the model for MATLAB (.mat: num/den and A,B,C,D).",
+    help="Also export the model for MATLAB (.mat: num/den per pair, A,B,C,D,K, noise model, "
+    "channel names; bode, validate and diagnose read it back).",
 )
 @file_option(
     "--trajectory",
@@ -61,7 +108,13 @@ def _orders(flag: str, value: str | None):
     help="Recursive estimation: write the parameter trajectory dataset (.h5/.csv).",
 )
 @click.option(
-    "--threads", type=int, default=1, show_default=True, help="BLAS threads for the linear algebra."
+    "--threads",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="BLAS threads of the estimation, every structure (PEM included); recorded in the "
+    "model as info.blas_threads. The estimate does not change beyond rounding; on small "
+    "models more threads are rarely faster.",
 )
 @click.option(
     "--allow-unconverged",
@@ -76,6 +129,7 @@ def identify(
     overrides,
     out_path,
     structure,
+    candidates,
     na,
     nb,
     nc,
@@ -83,6 +137,8 @@ def identify(
     nf,
     nk,
     order,
+    forgetting,
+    stabilize,
     grid,
     estimate_delays,
     export_path,
@@ -102,27 +158,53 @@ def identify(
     (identify.max_iter reached, or stalled) is exit 3 and writes nothing, unless
     --allow-unconverged (identify.allow_unconverged) keeps it with a warning.
 
+    With neither a structure nor orders (identify.structure: auto, the default) the model is
+    chosen: ARX over an order grid, MOESP, and OE, ARMAX, BJ by PEM are fitted to the first
+    70 % of the record (identify.auto.holdout; with several records, all but the last) and
+    the one with the fewest parameters whose free-run RMS on the rest is within 2 % of the
+    best (identify.auto.tolerance) is refitted on all the data. The candidates table and the
+    reason are printed and stored in the model (info.auto); identify.auto.budget_s (30 s)
+    bounds the search. Orders given without a structure still mean ARX. --grid searches the
+    orders of the named structure (ARX, IV, OE, ARMAX, BJ; alone: ARX).
+
     \b
-    Output-error model of the nozzle, exported for MATLAB too:
-    $ sysdiag identify runs/nozzle/data.h5 -c configs/nozzle.yaml --structure oe --nb 2 --nf 2 \\
-          --nk 1 -o runs/nozzle/model.json --export runs/nozzle/model.mat
+    A model chosen automatically, and the same among OE and ARX only:
+    $ sysdiag identify runs/nozzle/data.h5 -o runs/nozzle/model_auto.json
+    $ sysdiag identify runs/nozzle/data.h5 --candidates oe,arx -o runs/nozzle/model_oe.json
+    OE orders searched by BIC:
+    $ sysdiag identify runs/nozzle/data.h5 --grid --structure oe --nk 0 -o runs/nozzle/oe.json
+    Output-error model of the nozzle (its config's OE nb=3 nf=2 nk=0: the accelerometer sees
+    the force at once), exported for MATLAB too:
+    $ sysdiag identify runs/nozzle/data.h5 -c configs/nozzle.yaml -o runs/nozzle/model.json \\
+          --export runs/nozzle/model.mat
+    The same orders as flags, without a config:
+    $ sysdiag identify runs/nozzle/data.h5 --structure oe --nb 3 --nf 2 --nk 0 \\
+          -o runs/nozzle/model_flags.json
     ARMAX of the twin rotor from its PRBS record:
     $ sysdiag identify runs/trms/estimation.h5 --structure armax --na 4 --nb 4 --nc 1 --nk 1 \\
           -o runs/trms/model.json
-    Subspace model of order 4, and an ARX order search:
+    Subspace model of order 4 of the DaISy dryer, and an ARX order search on the rig:
     $ sysdiag identify dryer.h5 --structure n4sid --order 4 -o dryer_ss.json
-    $ sysdiag identify data.h5 --grid --set identify.grid.na=[1,6] --set identify.grid.nb=[1,6] \\
-          -o best.json
+    $ sysdiag identify rig/disp.h5 --structure arx --na 1:6 --nb 1:6 -o rig/best.json
+    Recursive least squares that forgets with a 2 s memory (lambda = 1 - ts / 2 s):
+    $ sysdiag identify runs/nozzle/today.h5 --structure rls --na 2 --nb 3 --nk 0 \\
+          --forgetting 0.999 -o runs/nozzle/model_rls.json --trajectory runs/nozzle/trajectory.h5
     """
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.identify import run_identify
 
     orders = {"na": na, "nb": nb, "nc": nc, "nd": nd, "nf": nf, "nk": nk}
+    ranges = {key: _range(key, value) for key, value in orders.items()}
+    grid = grid or any(r is not None for r in ranges.values())
     flags = flag_overrides(
         {
             "identify.structure": structure,
+            "identify.auto.candidates": _candidates(candidates),
             **{f"identify.{key}": _orders(key, value) for key, value in orders.items()},
+            **{f"identify.grid.{key}": bounds for key, bounds in ranges.items()},
             "identify.order": order,
+            "identify.forgetting": forgetting,
+            "identify.stabilize": stabilize,
             "identify.allow_unconverged": allow_unconverged,
         }
     )

@@ -93,7 +93,7 @@ def cli(debug):
 
     \b
     $ sysdiag acquire -c configs/nozzle.yaml -o runs/nozzle/data.h5
-    $ sysdiag acquire --from rec.csv --input force_N --output accel_m_s2 -o data.h5
+    $ sysdiag acquire --from examples/rig_raw.csv --input force_N --output disp_mm -o rig/disp.h5
     $ sysdiag config check configs/nozzle.yaml
 
     Exit codes: 0 done, 1 verdict failed, 2 bad usage/config/data, 3 estimation failed,

@@ -47,7 +47,7 @@ def pid(
     The nozzle on its gimbal, tuned by the optimiser against SIMC and Ziegler-Nichols:
     $ sysdiag pid -c configs/nozzle-gimbal.yaml -o runs/nozzle/pid.json --plot runs/nozzle
     An identified model, SIMC only:
-    $ sysdiag pid runs/nozzle/model.json --method simc --compare '' -o pid.json --json
+    $ sysdiag pid runs/trms/model.json --method simc --compare '' -o runs/trms/pid.json --json
 
     Exit codes: 2 for an unstable plant given to a rule that needs a stable one (SIMC,
     IMC, Ziegler-Nichols) or a bad config; 3 when no stabilising PID meets the limits.

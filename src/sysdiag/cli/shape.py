@@ -95,10 +95,11 @@ def shape(
     The twin rotor's doublet shaped by ZV, ZVD, ZVDD and EI, then by the paper's low-pass:
     $ sysdiag shape runs/trms/model.json --command doublet -c configs/trms.yaml \\
           -o runs/trms/shaped.csv --plot runs/trms/plots
-    $ sysdiag shape runs/trms/model.json -c configs/trms.yaml -o lowpass.csv \\
+    $ sysdiag shape runs/trms/model.json -c configs/trms.yaml -o runs/trms/lowpass.csv \\
           --shapers lowpass:0.1
-    Shape a recorded command, write the JSON report:
-    $ sysdiag shape model.json --command manoeuvre.csv -o shaped.csv --report shaping.json --json
+    Shape a recorded command (a dataset's first input), write the JSON report:
+    $ sysdiag shape runs/trms/model.json --command runs/trms/valid_3211.h5 \\
+          -o runs/trms/shaped_3211.csv --report runs/trms/shaping.json --json
 
     Exit codes: 2 for a shaper for a mode the model lacks, a frequency at or above Nyquist,
     or a bad command file.

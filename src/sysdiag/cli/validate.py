@@ -73,7 +73,8 @@ def validate(
           runs/trms/valid_doublet.h5 -c configs/trms.yaml -o runs/trms/validation.json \\
           --plot runs/trms/validation
     A fit requirement and a 5-step prediction:
-    $ sysdiag validate model.json valid.h5 --min-fit 80 --horizon 5 -o validation.json --json
+    $ sysdiag validate runs/nozzle/model.json runs/nozzle/valid.h5 --min-fit 80 --horizon 5 \\
+          -o runs/nozzle/validation.json --json
     """
     from sysdiag.config.loader import load_config
     from sysdiag.errors import VerdictFailure

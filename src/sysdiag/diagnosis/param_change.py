@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from sysdiag.data import IOData, format_ts_pair, same_ts
+from sysdiag.data import IOData, check_channels, format_ts_pair, same_ts
 from sysdiag.diagnosis.types import DetectorResult
 from sysdiag.errors import InputDataError
 from sysdiag.identify.config import IdentifyConfig, PreprocessConfig
@@ -66,18 +66,9 @@ def check_compatible(model: Model, data: IOData, icfg: IdentifyConfig, source: s
     """Refuse a record whose channels or sample time (after the baseline's decimation, within
     :data:`sysdiag.data.TS_RTOL`) differ from the baseline's, or that is too short for the
     structure (exit 2)."""
-    for role, have, want in (("input", data.inputs, model.inputs),
-                             ("output", data.outputs, model.outputs)):  # fmt: skip
-        if len(have) != len(want):
-            raise InputDataError(
-                f"{source}: has {len(have)} {role} channel(s), the baseline {len(want)}"
-            )
-        for h, w in zip(have, want, strict=True):
-            if (h.name, h.unit) != (w.name, w.unit):
-                raise InputDataError(
-                    f"{source}: {role} channel '{h.name}' [{h.unit}] differs from the baseline's "
-                    f"'{w.name}' [{w.unit}]"
-                )
+    check_channels(
+        (data.inputs, data.outputs), (model.inputs, model.outputs), source, "the baseline's"
+    )
     decimate = icfg.preprocess.decimate
     if not same_ts(data.ts * decimate, model.ts):
         mine, theirs = format_ts_pair(data.ts * decimate, model.ts)

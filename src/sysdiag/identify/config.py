@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from sysdiag.config.base import StrictModel
 
@@ -12,7 +12,12 @@ Order = Annotated[int, Field(ge=0)]
 OrderOrList = Order | list[Order]
 Range = tuple[Order, Order]
 
-STRUCTURES = ("arx", "armax", "oe", "bj", "poly", "iv", "n4sid", "moesp", "rls")
+STRUCTURES = ("arx", "armax", "oe", "bj", "poly", "iv", "n4sid", "moesp", "rls", "auto")
+#: Candidate families of the automatic mode (``identify.structure: auto``).
+AUTO_CANDIDATES = ("arx", "oe", "armax", "bj", "moesp")
+#: Keys that, given without a structure, keep the old default structure ARX (a command line
+#: such as ``identify --na 4 --nb 4`` or ``--grid`` means an ARX model, not the automatic mode).
+ARX_KEYS = ("na", "nb", "nc", "nd", "nf", "grid")
 
 
 class PreprocessConfig(StrictModel):
@@ -31,10 +36,32 @@ class GridConfig(StrictModel):
     na: Range | None = None
     nb: Range | None = None
     nc: Range | None = None
+    nd: Range | None = None
+    nf: Range | None = None
     nk: Range | None = None
-    criterion: Literal["aic", "aicc", "bic", "fpe", "validation"] = "aicc"
+    criterion: Literal["aic", "aicc", "bic", "fpe", "validation"] | None = None
+    """None: ``aicc`` for ARX and IV, ``bic`` for the PEM structures (whose grids hold many
+    nested models, where AICc over-fits one time in five)."""
     validation_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.3
     """Fraction of the record (its end) held out when ``criterion`` is ``validation``."""
+
+
+class AutoConfig(StrictModel):
+    """The automatic mode (``identify.structure: auto``): candidates, hold-out, time budget."""
+
+    candidates: list[Literal[AUTO_CANDIDATES]] | None = None  # type: ignore[valid-type]
+    """Families tried (None: all of ``AUTO_CANDIDATES``)."""
+    holdout: Annotated[float, Field(gt=0, lt=1)] = 0.3
+    """Fraction of a single record (its end) held out for the choice; with several records the
+    last one is held out instead."""
+    budget_s: Annotated[float, Field(gt=0)] = 30.0
+    """Wall-clock seconds for the search (the refit of the winner on all the data comes after);
+    candidates not started in time are listed as skipped."""
+    tolerance: Annotated[float, Field(ge=0, lt=1)] = 0.02
+    """The winner is the smallest candidate whose held-out RMS is within this fraction of the
+    best one."""
+    max_order: Annotated[int, Field(ge=1, le=20)] = 6
+    """Largest order of the PEM and subspace candidates (ARX: twice this)."""
 
 
 class IdentifyConfig(StrictModel):
@@ -45,7 +72,9 @@ class IdentifyConfig(StrictModel):
     subspace model (None: chosen from the singular values).
     """
 
-    structure: Literal[STRUCTURES] = "arx"  # type: ignore[valid-type]
+    structure: Literal[STRUCTURES] = "auto"  # type: ignore[valid-type]
+    """``auto`` (the default when neither a structure nor an order is given): choose the
+    structure and orders on held-out data, see :mod:`sysdiag.identify.auto`."""
     na: Order | None = None
     nb: OrderOrList | None = None
     nc: Order | None = None
@@ -54,6 +83,12 @@ class IdentifyConfig(StrictModel):
     nk: OrderOrList | None = None
     order: Annotated[int, Field(ge=1)] | None = None
     block_rows: Annotated[int, Field(ge=1)] | None = None
+    """Subspace block rows ``s`` (None: ``ceil(2 ln N)``, at least ``ceil(order / ny) + 1``;
+    see :func:`sysdiag.identify.subspace.estimators.choose_block_rows`)."""
+    stabilize: bool = False
+    """Subspace models: reflect poles outside the unit circle to ``1 / conj(p)`` and refit
+    ``B, D`` (recorded in ``info["stabilized"]``); without it such a model is kept with a
+    warning."""
     ridge: Annotated[float, Field(ge=0)] = 0.0
     max_iter: Annotated[int, Field(ge=1)] = 100
     tol: Annotated[float, Field(gt=0)] = 1e-8
@@ -67,3 +102,13 @@ class IdentifyConfig(StrictModel):
     """Random-walk variance of the parameters (Kalman-filter form of RLS)."""
     preprocess: PreprocessConfig = PreprocessConfig()
     grid: GridConfig | None = None
+    auto: AutoConfig = AutoConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _orders_mean_arx(cls, data: Any) -> Any:
+        """Orders or a grid given without a structure keep meaning ARX (the old default)."""
+        if isinstance(data, dict) and "structure" not in data:
+            if any(data.get(k) is not None for k in ARX_KEYS):
+                data = {**data, "structure": "arx"}
+        return data

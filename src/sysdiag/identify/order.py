@@ -30,6 +30,11 @@ from sysdiag.model.types import Model
 #: Orders searched when neither the grid nor the config gives them.
 DEFAULT_NA_RANGE = (1, 5)
 DEFAULT_NB_RANGE = (1, 5)
+#: ``identify --grid`` without an ``identify.grid`` section: ARX/IV ranges (the PEM structures
+#: use :data:`sysdiag.identify.pem_order.DEFAULT_PEM_RANGE` for their orders).
+CLI_ARX_GRID = {"na": (1, 6), "nb": (1, 6), "nk": (1, 3)}
+#: Criterion of the ARX/IV search when ``identify.grid.criterion`` is not given.
+DEFAULT_CRITERION = "aicc"
 #: estimate_delay: largest delay looked at, ARX order of its model, extra B lags beyond
 #: ``max_delay`` and the |coefficient| / standard-error ratio that counts as significant.
 DEFAULT_MAX_DELAY = 20
@@ -69,6 +74,15 @@ def criteria_from_sse(sse: Sequence[float], n: int, d: int) -> dict:
         "bic": n * log_v + d * math.log(max(n, 1)),
         "fpe": v * (1 + d / n) / (1 - d / n) if n > d else math.inf,
     }
+
+
+def default_grid(structure: str) -> GridConfig:
+    """The grid ``identify --grid`` searches when the config has no ``identify.grid``.
+
+    ARX and IV: ``CLI_ARX_GRID``; the PEM structures: their own orders over
+    ``DEFAULT_PEM_RANGE`` with the configured delay (see :func:`select_order`).
+    """
+    return GridConfig(**CLI_ARX_GRID) if structure in ("arx", "iv") else GridConfig()
 
 
 def _values(rng, fixed, default: tuple[int, int], name: str) -> list[int]:
@@ -130,12 +144,14 @@ def select_order(datas: IOData | list[IOData], cfg: IdentifyConfig) -> tuple[Mod
     datas : IOData or list of IOData
         Estimation data (several records: multi-experiment).
     cfg : IdentifyConfig
+        Structure ``oe``, ``armax``, ``bj`` or ``poly``: the PEM order search of
+        :func:`sysdiag.identify.pem_order.select_pem_order`. ARX and IV:
         ``grid`` gives inclusive ranges ``na``, ``nb`` (one value for every input), ``nk``
         (same delay for every input) and ``criterion`` (``aic``, ``aicc``, ``bic``, ``fpe`` or
         ``validation``: one-step prediction fit on the last ``validation_fraction`` of every
-        record, the models being estimated on the rest). A range left out is fixed at
-        ``cfg.na`` / ``cfg.nb`` / ``cfg.nk`` when given, otherwise ``na``, ``nb`` span 1..5 and
-        ``nk`` is 1. ``ridge`` applies to every candidate.
+        record, the models being estimated on the rest; None: ``aicc``). A range left out is
+        fixed at ``cfg.na`` / ``cfg.nb`` / ``cfg.nk`` when given, otherwise ``na``, ``nb``
+        span 1..5 and ``nk`` is 1. ``ridge`` applies to every candidate.
 
     Returns
     -------
@@ -152,15 +168,25 @@ def select_order(datas: IOData | list[IOData], cfg: IdentifyConfig) -> tuple[Mod
     Raises
     ------
     ConfigError
-        Empty ranges, per-input orders that differ, a structure other than arx or iv.
+        Empty ranges, per-input orders that differ, a structure without an order search
+        (subspace, recursive, auto).
     EstimationError
         Too few samples for the largest candidate, or no usable candidate.
     """
+    if cfg.structure in ("oe", "armax", "bj", "poly"):
+        from sysdiag.identify.pem_order import select_pem_order
+
+        return select_pem_order(as_records(datas), cfg)
     if cfg.structure not in ("arx", "iv"):
+        hint = (
+            "the automatic mode chooses structure and orders itself; give --structure with --grid"
+            if cfg.structure == "auto"
+            else "subspace models choose their order from the singular values (identify.order)"
+        )
         raise ConfigError(
-            f"order selection (identify.grid) supports structures arx and iv, not {cfg.structure}",
-            hint="search the orders with structure arx, then fit the chosen orders with "
-            f"{cfg.structure} without identify.grid",
+            "order selection (identify.grid) supports structures arx, iv, oe, armax, bj and "
+            f"poly, not {cfg.structure}",
+            hint=hint,
         )
     records = as_records(datas)
     nu, ny = records[0].u.shape[1], records[0].y.shape[1]
@@ -173,7 +199,8 @@ def select_order(datas: IOData | list[IOData], cfg: IdentifyConfig) -> tuple[Mod
         nk_cands = [per_input(cfg.nk, nu, DEFAULT_NK, "nk")]
     na_max, nb_max = max(na_vals), max(nb_vals)
     n_start = max(max_lag(na_max, [nb_max] * nu, nk) for nk in nk_cands)
-    validation = grid.criterion == "validation"
+    key = grid.criterion or DEFAULT_CRITERION
+    validation = key == "validation"
     est = records
     if validation:
         est, val = _split(records, grid.validation_fraction, n_start)
@@ -207,7 +234,6 @@ def select_order(datas: IOData | list[IOData], cfg: IdentifyConfig) -> tuple[Mod
             "every candidate ARX model of the order grid has a rank-deficient regressor",
             hint="the input is not persistently exciting; use a richer excitation",
         )
-    key = grid.criterion
 
     def score(k: int) -> float:
         r = rows[k]

@@ -43,35 +43,45 @@ class FitResult:
     trajectory: RecursiveTrajectory | None = None
 
 
-Estimator = Callable[[list[IOData], IdentifyConfig, ProgressFn | None], FitResult]
+#: ``estimator(records, cfg, progress, threads)``; ``threads`` (BLAS threads, None: the
+#: estimator's default) matters to estimators that set their own BLAS limit (PEM).
+Estimator = Callable[[list[IOData], IdentifyConfig, ProgressFn | None, int | None], FitResult]
 
 
-def _arx(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+def _arx(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
+) -> FitResult:
     from sysdiag.identify.arx import fit_arx
 
     return FitResult(fit_arx(records, cfg))
 
 
-def _iv(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+def _iv(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
+) -> FitResult:
     from sysdiag.identify.iv import fit_iv
 
     return FitResult(fit_iv(records, cfg))
 
 
-def _pem(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+def _pem(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
+) -> FitResult:
     from sysdiag.identify.pem.estimator import fit_pem
 
-    return FitResult(fit_pem(records, cfg, progress=progress))
+    return FitResult(fit_pem(records, cfg, progress=progress, threads=threads))
 
 
-def _subspace(records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None) -> FitResult:
+def _subspace(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
+) -> FitResult:
     from sysdiag.identify.subspace.estimators import fit_subspace
 
     return FitResult(fit_subspace(records, cfg, progress=progress))
 
 
 def _recursive(
-    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
 ) -> FitResult:
     from sysdiag.identify.recursive.estimators import fit_recursive
 
@@ -81,8 +91,16 @@ def _recursive(
     return FitResult(model, trajectory=trajectory)
 
 
+def _auto(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
+) -> FitResult:
+    from sysdiag.identify.auto import fit_auto
+
+    return FitResult(fit_auto(records, cfg, progress=progress, threads=threads))
+
+
 def _order_grid(
-    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
 ) -> FitResult:
     from sysdiag.identify.order import select_order
 
@@ -101,11 +119,15 @@ ESTIMATORS: dict[str, Estimator] = {
     "n4sid": _subspace,
     "moesp": _subspace,
     "rls": _recursive,
+    "auto": _auto,
 }
 
 
 def fit(
-    datas: IOData | list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None = None
+    datas: IOData | list[IOData],
+    cfg: IdentifyConfig,
+    progress: ProgressFn | None = None,
+    threads: int | None = None,
 ) -> FitResult:
     """Preprocess the records and estimate the configured structure.
 
@@ -117,6 +139,10 @@ def fit(
         Structure, orders, estimator options, preprocessing, optional order grid.
     progress : callable, optional
         ``progress(done, total)`` for long estimations.
+    threads : int, optional
+        BLAS threads of the estimation, whatever the structure (``sysdiag identify
+        --threads``). Default: the BLAS libraries' own setting, except that PEM uses
+        ``sysdiag.identify.pem.estimator.BLAS_THREADS``.
 
     Returns
     -------
@@ -141,7 +167,14 @@ def fit(
     estimator = _order_grid if cfg.grid is not None else ESTIMATORS.get(cfg.structure)
     if estimator is None:  # pragma: no cover - the config schema restricts structure
         raise InputDataError(f"unknown structure {cfg.structure!r}")
-    result = estimator(processed, cfg, progress)
+    if threads is None:
+        result = estimator(processed, cfg, progress, None)
+    else:
+        from threadpoolctl import threadpool_limits
+
+        threads = max(1, int(threads))
+        with threadpool_limits(limits=threads, user_api="blas"):
+            result = estimator(processed, cfg, progress, threads)
     model = result.model
     model.preprocessing = {"steps": steps[0] if len(steps) == 1 else steps}
     model.info.setdefault("n_records", len(records))

@@ -17,6 +17,7 @@ __getattr__, __dir__, __all__ = lazy_loader.attach(
             "slowest_time_constant",
         ],
         "statespace": ["simulate_discrete_ss"],
+        "realize": ["noise_transfer", "realize"],
         "delta": ["delta_method", "model_with_parameters"],
     },
 )

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
+import lazy_loader
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 #: Relative level to which the slowest free response decays inside the initial-state window.
 X0_DECAY = 1e-8

@@ -19,10 +19,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
+import lazy_loader
 
 from sysdiag.data import Channel
 from sysdiag.errors import InputDataError
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 
 @dataclass(frozen=True)
@@ -379,8 +381,13 @@ class Model:
         num, den = signal.ss2tf(self.ss.A, self.ss.B, self.ss.C, self.ss.D, input=j)
         return np.atleast_1d(num[i]), np.atleast_1d(den)
 
+    def pair_name(self, i: int, j: int) -> str:
+        """The channel pair from input ``j`` to output ``i`` as every command names it:
+        ``"accel/force"`` (channel names; the units go beside it, and into file columns)."""
+        return f"{self.outputs[i].name}/{self.inputs[j].name}"
+
     def poles_zeros(self) -> dict[str, dict[str, Any]]:
-        """Poles and zeros per channel pair ``"y<i>/u<j>"`` as ``[re, im]`` lists."""
+        """Poles and zeros per channel pair (:meth:`pair_name`) as ``[re, im]`` lists."""
         out = {}
         for i in range(self.n_outputs):
             for j in range(self.n_inputs):
@@ -388,7 +395,7 @@ class Model:
                 num = np.trim_zeros(num, "f")
                 zeros = np.roots(num) if num.size > 1 else np.zeros(0)
                 poles = np.roots(den) if den.size > 1 else np.zeros(0)
-                out[f"{self.outputs[i].name}/{self.inputs[j].name}"] = {
+                out[self.pair_name(i, j)] = {
                     "poles": _pairs(poles),
                     "zeros": _pairs(zeros),
                 }

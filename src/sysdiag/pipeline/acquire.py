@@ -270,6 +270,8 @@ def _stream_to_file(source, acq: AcquireConfig, output, envelope: dict, progress
             if progress:
                 progress(done, checked.n_samples)
         writer.meta = {"quality": report.to_dict()}
+        if "import_channels" in checked.meta:
+            writer.meta["import_channels"] = checked.meta["import_channels"]
     return AcquireResult(
         Path(output),
         acq.source,

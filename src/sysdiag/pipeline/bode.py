@@ -45,8 +45,8 @@ from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.frf_io import check_frf_path, format_frf_csv
 from sysdiag.artifacts.model_io import read_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
-from sysdiag.data import IOData, format_ts_pair, same_ts
-from sysdiag.errors import ConfigError, EstimationError, InputDataError, OutputPathError
+from sysdiag.data import IOData, check_channels, format_ts_pair, same_ts
+from sysdiag.errors import ConfigError, EstimationError, OutputPathError
 from sysdiag.frequency import (
     FrequencyResponse,
     coherent_band,
@@ -67,21 +67,14 @@ PLOT_STEM = "bode"
 DATA_SUFFIX = "_data"
 
 
-def check_channels(model: Model, data: IOData, path) -> list[str]:
+def check_dataset(model: Model, data: IOData, path) -> list[str]:
     """Refuse a dataset whose channels differ from the model's; warn on another sample time.
 
     The sample times are compared with :func:`sysdiag.data.same_ts`; a dataset at another rate
     is still estimated (on its own frequencies), so it is a warning, not an error.
     """
-    m_in, m_out = [c.column for c in model.inputs], [c.column for c in model.outputs]
-    d_in, d_out = [c.column for c in data.inputs], [c.column for c in data.outputs]
-    if (m_in, m_out) != (d_in, d_out):
-        raise InputDataError(
-            f"{path}: channels (inputs {', '.join(d_in) or 'none'}; outputs "
-            f"{', '.join(d_out) or 'none'}) do not match the model's (inputs "
-            f"{', '.join(m_in) or 'none'}; outputs {', '.join(m_out) or 'none'})",
-            hint="give datasets recorded on the model's channels",
-        )
+    have, want = (data.inputs, data.outputs), (model.inputs, model.outputs)
+    check_channels(have, want, path, "the model's")
     if not same_ts(data.ts, model.ts):
         mine, theirs = format_ts_pair(data.ts, model.ts)
         return [f"{path}: sample time {mine} s differs from the model's {theirs} s"]
@@ -215,9 +208,12 @@ def _bands(fr: FrequencyResponse | None, bcfg: BodeConfig, i: int) -> tuple[list
 def _pair_summary(model, fr, dfr, i, j, bands, reason) -> dict:
     dc_gain, dc_db = model_dc_gain(model, i, j)
     peak_f, peak_db = model_peak(model, fr, i, j)
+    oc, ic = model.outputs[i], model.inputs[j]
     summary = {
-        "output": fr.outputs[i],
-        "input": fr.inputs[j],
+        "output": oc.name,
+        "input": ic.name,
+        "unit": f"{oc.unit or '-'}/{ic.unit or '-'}",
+        "columns": f"{fr.outputs[i]}/{fr.inputs[j]}",
         "model": {
             "peak_hz": peak_f,
             "peak_db": peak_db,
@@ -321,7 +317,7 @@ def run_bode(
     warnings: list[str] = []
     datas = [read_dataset(p) for p in data_paths]
     for p, d in zip(data_paths, datas, strict=True):
-        warnings += check_channels(model, d, p)
+        warnings += check_dataset(model, d, p)
     grid = frequency_grid(model.ts, bcfg.n_points, bcfg.scale, bcfg.f_min, bcfg.f_max)
     band = None if bcfg.band == "none" else bcfg.band
     fr = model_frequency_response(model, grid, band, bcfg.n_mc, bcfg.seed, bcfg.confidence)
@@ -343,10 +339,10 @@ def run_bode(
         bands_of[i] = bands
         if reason is not None:
             if require_coherence:
-                raise EstimationError(f"output {fr.outputs[i]}: {reason}")
-            warnings.append(f"output {fr.outputs[i]}: {reason}")
+                raise EstimationError(f"output {model.outputs[i].name}: {reason}")
+            warnings.append(f"output {model.outputs[i].name}: {reason}")
         for j in range(model.n_inputs):
-            key = f"{fr.outputs[i]}/{fr.inputs[j]}"
+            key = model.pair_name(i, j)
             pairs[key] = _pair_summary(model, fr, dfr, i, j, bands, reason)
             note = pairs[key].get("data", {}).get("peak_note")
             if note is not None and reason is None:

@@ -17,10 +17,10 @@ from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.model_io import export_mat, write_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.errors import EstimationError
-from sysdiag.identify.config import GridConfig
+from sysdiag.identify.order import CLI_ARX_GRID, default_grid
 from sysdiag.identify.registry import fit
 
-DEFAULT_GRID = {"na": (1, 6), "nb": (1, 6), "nk": (1, 3)}
+DEFAULT_GRID = CLI_ARX_GRID
 
 
 def run_identify(
@@ -52,9 +52,12 @@ def run_identify(
     trajectory_path : path-like, optional
         Recursive estimation: write the parameter trajectory as a dataset.
     threads : int
-        BLAS threads used during estimation.
+        BLAS threads of the estimation (every structure, PEM included); recorded as
+        ``model.info["blas_threads"]``.
     grid : bool
-        Search orders (``identify.grid``, defaulting to ``DEFAULT_GRID``).
+        Search orders (``identify.grid``, defaulting to
+        :func:`sysdiag.identify.order.default_grid` of the structure; with the automatic
+        structure, the ARX search ``DEFAULT_GRID`` as before the automatic mode existed).
     estimate_delays : bool
         Estimate each input's delay from the impulse response first and use it as ``nk``.
     progress : callable, optional
@@ -77,8 +80,10 @@ def run_identify(
     if trajectory_path is not None:
         check_output_path(trajectory_path)
     icfg = cfg.identify
+    if grid and icfg.structure == "auto":
+        icfg = icfg.model_copy(update={"structure": "arx"})
     if grid and icfg.grid is None:
-        icfg = icfg.model_copy(update={"grid": GridConfig(**DEFAULT_GRID)})
+        icfg = icfg.model_copy(update={"grid": default_grid(icfg.structure)})
     datas = [read_dataset(p) for p in data_paths]
     delays = None
     if estimate_delays:
@@ -86,13 +91,11 @@ def run_identify(
 
         delays = [estimate_delay(datas, input=j) for j in range(datas[0].u.shape[1])]
         icfg = icfg.model_copy(update={"nk": delays[0] if len(delays) == 1 else delays})
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=max(1, int(threads)), user_api="blas"):
-        result = fit(datas, icfg, progress=progress)
+    threads = max(1, int(threads))
+    result = fit(datas, icfg, progress=progress, threads=threads)
     model = result.model
     _check_converged(model, icfg.allow_unconverged)
-    model.info["blas_threads"] = int(threads)
+    model.info["blas_threads"] = threads  # what every structure's estimator ran with
     if delays is not None:
         model.info["estimated_delays"] = delays
     section = {"system": dump_section(cfg.system), "identify": dump_section(icfg)}
@@ -103,7 +106,7 @@ def run_identify(
         write_model(out_path, model, envelope)
         written.append(out_path)
         if export_path is not None:
-            export_mat(export_path, model)
+            export_mat(export_path, model, envelope)
             written.append(export_path)
         if trajectory_path is not None and result.trajectory is not None:
             _write_trajectory(trajectory_path, result.trajectory, model, inputs, section)

@@ -18,11 +18,13 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-import numpy as np
+import lazy_loader
 from pydantic import Field, TypeAdapter, model_validator
 
 from sysdiag.config.base import StrictModel
 from sysdiag.model.types import PolyBlock
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 Coeffs = list[float]
 

@@ -19,11 +19,13 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-import numpy as np
+import lazy_loader
 from pydantic import Field, TypeAdapter, model_validator
 
 from sysdiag.config.base import StrictModel
 from sysdiag.errors import ConfigError
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 #: Relative tolerance used when turning a switch-on time into a sample index, so that e.g.
 #: ``at = 1.0`` with ``ts = 0.002`` gives sample 500 and not 501 because of rounding.

@@ -36,12 +36,14 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
+import lazy_loader
 from pydantic import Field, field_validator, model_validator
 
 from sysdiag.config.base import StrictModel
 from sysdiag.errors import ConfigError, InputDataError
 from sysdiag.model.statespace import companion_realization
+
+np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
 #: Longest burn-in generated to bring a slow noise filter to its stationary regime.
 MAX_BURN_IN = 100_000

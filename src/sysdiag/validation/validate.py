@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sysdiag.data import IOData, check_like, same_ts
+from sysdiag.data import IOData, check_channels, check_like, same_ts
 from sysdiag.errors import InputDataError
 from sysdiag.model.simulate import prediction_start, residuals
 from sysdiag.model.types import Model
@@ -337,6 +337,9 @@ def _check_compatible(model: Model, data: IOData, name: str) -> None:
     """Refuse a record with other channel counts or sample time than the model, or with
     non-finite samples; a sample time that differs gets a hint."""
     try:
+        check_channels(
+            (data.inputs, data.outputs), (model.inputs, model.outputs), name, "the model's"
+        )
         check_like(data, model.n_inputs, model.n_outputs, model.ts, name, "the model's")
     except InputDataError as err:
         if not same_ts(data.ts, model.ts):

@@ -45,6 +45,7 @@ class Plan:
     t0: float = 0.0
     n: int | None = None
     units: dict[str, str] = field(default_factory=dict)
+    quantities: dict[str, str] = field(default_factory=dict)
     time_note: str = "the file has no time column"
     meta: dict = field(default_factory=dict)
 

@@ -6,7 +6,11 @@ of a 2-D dataset is ``"path:i"``. MAT channels are variable names; one signal of
 other one, so ``"Acceleration:1"`` is row 1 of a ``(3, n)`` and column 1 of an ``(n, 3)`` array;
 a square array is read as ``(n, k)`` (MATLAB's ``n``-by-``k`` in v7.3 files). MAT v7.3 files are
 HDF5 and are read like HDF5. A sample time comes from a ``ts``/``dt``-like or ``Fs``-like
-attribute (HDF5) or scalar variable (MAT).
+attribute (HDF5) or scalar variable (MAT). A dataset's unit is its ``unit``/``units``/
+``unit_string`` attribute and its quantity a ``quantity`` attribute; a MAT file states units
+(and quantities) in a ``units`` (``quantities``) variable: a struct with a field per variable
+(a text, or a cell with one text per signal of a 2-D variable), or a cell aligned with a
+``names`` cell.
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ if TYPE_CHECKING:
 
 _TS_KEYS = ("ts", "Ts", "dt", "sample_time", "sampling_interval", "wf_increment")
 _FS_KEYS = ("fs", "Fs", "FS", "sample_rate", "sampling_rate")
+_UNIT_VARS = ("units", "Units", "unit")
+_QUANTITY_VARS = ("quantities", "Quantities", "quantity")
+_NAME_VARS = ("names", "Names", "channels", "labels", "signals")
 
 
 @dataclass
@@ -135,6 +142,12 @@ def open_hdf5(cfg: ImportConfig, path: str, matlab: bool = False) -> Plan:
             ts, t0 = _h5_ts(fh, cols[-1].key)
             ts = _h5_scalar_ts(fh) if ts is None else ts
             units = {c.label: _h5_unit(fh[c.key]) for c in cols}
+            quantities = {c.label: _h5_text(fh[c.key], ("quantity",)) for c in cols}
+            if matlab:
+                units = _mat73_table(fh, _UNIT_VARS, cols) | {k: v for k, v in units.items() if v}
+                quantities = _mat73_table(fh, _QUANTITY_VARS, cols) | {
+                    k: v for k, v in quantities.items() if v
+                }
     except SysdiagError:
         raise
     except Exception as exc:
@@ -153,6 +166,7 @@ def open_hdf5(cfg: ImportConfig, path: str, matlab: bool = False) -> Plan:
         t0=t0,
         n=n,
         units={k: v for k, v in units.items() if v},
+        quantities={k: v for k, v in quantities.items() if v},
         time_note="it has no time dataset (name one with time:)",
     )
 
@@ -225,9 +239,16 @@ def _h5_scalar_ts(fh) -> float | None:
 
 
 def _h5_unit(ds) -> str:
-    for k in ("unit", "units", "unit_string"):
+    return _h5_text(ds, ("unit", "units", "unit_string"))
+
+
+def _h5_text(ds, keys: tuple[str, ...]) -> str:
+    """The first text attribute of ``keys`` on ``ds`` (stripped), else ``""``."""
+    for k in keys:
         if k in ds.attrs:
             v = ds.attrs[k]
+            if isinstance(v, np.ndarray) and v.size == 1:
+                v = v.reshape(-1)[0]
             v = v.decode("utf-8", "replace") if isinstance(v, bytes) else v
             if isinstance(v, str):
                 return v.strip()
@@ -306,6 +327,8 @@ def open_mat(cfg: ImportConfig, path: str) -> Plan:
     everything = [c for c, _ in cols] + ([time_col[0]] if time_col else [])
     n = _check_lengths(everything, path)
     ts = _mat_ts(variables)
+    units = _mat_table(variables, _UNIT_VARS, [c for c, _ in cols])
+    quantities = _mat_table(variables, _QUANTITY_VARS, [c for c, _ in cols])
     labels = [c.label for c, _ in cols]
     check_distinct(labels, time_col[0].label if time_col else None, path)
     data = np.column_stack([v for _, v in cols]) if cols else np.zeros((n, 0))
@@ -322,8 +345,108 @@ def open_mat(cfg: ImportConfig, path: str) -> Plan:
         blocks,
         ts=ts,
         n=n,
+        units=units,
+        quantities=quantities,
         time_note="it has no time variable (name one with time:)",
     )
+
+
+def _mat_text(v) -> str | None:
+    """A MATLAB char row (or a 1-element cell holding one) as text, else None."""
+    while isinstance(v, np.ndarray):
+        if v.dtype.kind in "US" and v.size == 1:
+            v = v.reshape(-1)[0]
+        elif v.dtype == object and v.size == 1:
+            v = v.reshape(-1)[0]
+        else:
+            return None
+    v = v.decode("utf-8", "replace") if isinstance(v, bytes) else v
+    return v.strip() if isinstance(v, str) else None
+
+
+def _mat_texts(v) -> list[str] | None:
+    """A cell of texts or a char matrix (one text a row) as a list, else None."""
+    if not isinstance(v, np.ndarray) or v.dtype.names:
+        return None
+    if v.dtype.kind in "US":
+        return [_mat_text(np.asarray(x)) or "" for x in v.reshape(-1)]
+    if v.dtype == object:
+        texts = [_mat_text(x) for x in v.reshape(-1)]
+        return None if any(t is None for t in texts) else texts
+    return None
+
+
+def _per_signal(per_var: dict, cols: list[_Col], text, texts) -> dict[str, str]:
+    """Label -> text for the selected signals, from a table keyed by variable name."""
+    out = {}
+    for c in cols:
+        if c.key.lstrip("/") not in per_var:
+            continue
+        v = per_var[c.key.lstrip("/")]
+        found = text(v)
+        if found is None and c.index is not None:
+            many = texts(v)
+            found = many[c.index] if many and c.index < len(many) else None
+        if found:
+            out[c.label] = found
+    return out
+
+
+def _mat_table(variables: dict, keys: tuple[str, ...], cols: list[_Col]) -> dict[str, str]:
+    """Units (or quantities) of the selected signals from a ``units`` struct or cell."""
+    table = next((variables[k] for k in keys if k in variables), None)
+    if not isinstance(table, np.ndarray):
+        return {}
+    if table.dtype.names:
+        if table.size != 1:
+            return {}
+        record = table.reshape(-1)[0]
+        per_var = {name: record[name] for name in table.dtype.names}
+    else:
+        texts = _mat_texts(table)
+        names = next((_mat_texts(variables[k]) for k in _NAME_VARS if k in variables), None)
+        if not texts or not names or len(texts) != len(names):
+            return {}
+        per_var = dict(zip(names, texts, strict=True))
+    return _per_signal(per_var, cols, _mat_text, _mat_texts)
+
+
+def _mat73_class(obj) -> str:
+    cls = obj.attrs.get("MATLAB_class", b"")
+    return cls.decode("ascii", "replace") if isinstance(cls, bytes) else str(cls)
+
+
+def _mat73_table(fh, keys: tuple[str, ...], cols: list[_Col]) -> dict[str, str]:
+    """As :func:`_mat_table` for a MAT v7.3 (HDF5) file: char datasets, cells of references."""
+    import h5py
+
+    def text(obj) -> str | None:
+        if not isinstance(obj, h5py.Dataset) or _mat73_class(obj) != "char":
+            return None
+        if "MATLAB_empty" in obj.attrs:
+            return ""
+        codes = np.asarray(obj[()]).reshape(-1)
+        return "".join(chr(int(c)) for c in codes).strip()
+
+    def texts(obj) -> list[str] | None:
+        if not isinstance(obj, h5py.Dataset) or _mat73_class(obj) != "cell":
+            return None
+        found = [text(fh[ref]) for ref in np.asarray(obj[()]).reshape(-1)]
+        return None if any(t is None for t in found) else found
+
+    table = next((fh[k] for k in keys if k in fh), None)
+    if table is None:
+        return {}
+    if isinstance(table, h5py.Group):
+        per_var = dict(table.items())
+    else:
+        names = next((texts(fh[k]) for k in _NAME_VARS if k in fh), None)
+        values = texts(table)
+        if not values or not names or len(values) != len(names):
+            return {}
+        per_var = {n: v for n, v in zip(names, values, strict=True)}
+        return _per_signal(per_var, cols, lambda v: v, lambda v: None)
+    return _per_signal(per_var, cols, text, texts)
 
 
 def _mat_ts(variables: dict) -> float | None:

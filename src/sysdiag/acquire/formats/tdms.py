@@ -2,6 +2,8 @@
 
 Channels are ``"group/channel"`` or a channel name unique in the file. Without a time channel
 the sample time comes from the ``wf_increment`` property and the start from ``wf_start_offset``.
+A channel's unit is its ``unit_string`` property (``NI_UnitDescription`` if that is empty), its
+quantity a ``quantity`` property if present.
 """
 
 from __future__ import annotations
@@ -72,6 +74,18 @@ def _prop_float(props: dict, key: str) -> float | None:
     return x if np.isfinite(x) else None
 
 
+_UNIT_PROPS = ("unit_string", "NI_UnitDescription")
+
+
+def _prop_text(props: dict, keys: tuple[str, ...]) -> str:
+    """The first non-empty text property of ``keys``, else ``""``."""
+    for key in keys:
+        value = props.get(key)
+        if isinstance(value, str) and value.strip():
+            return value.strip()
+    return ""
+
+
 def open_tdms(cfg: ImportConfig, path: str) -> Plan:
     """Plan the streamed reading of channels of a TDMS file."""
     tf = _open(cfg.path, path)
@@ -113,7 +127,8 @@ def open_tdms(cfg: ImportConfig, path: str) -> Plan:
     check_distinct(labels, t_label, path)
     scale = (time_scale(t_label) or 1.0) if t_label else 1.0
     ts = _prop_float(props, "wf_increment")
-    units = {index[k][1]: str(info[k][1].get("unit_string", "")).strip() for k in keys}
+    units = {index[k][1]: _prop_text(info[k][1], _UNIT_PROPS) for k in keys}
+    quantities = {index[k][1]: _prop_text(info[k][1], ("quantity",)) for k in keys}
 
     def blocks(size: int) -> Iterator[Block]:
         yield from _tdms_blocks(cfg.path, path, index, keys, t_key, info, scale, n, size)
@@ -126,6 +141,7 @@ def open_tdms(cfg: ImportConfig, path: str) -> Plan:
         t0=_prop_float(props, "wf_start_offset") or 0.0,
         n=n,
         units={k: v for k, v in units.items() if v},
+        quantities={k: v for k, v in quantities.items() if v},
         time_note="it has no time channel and no wf_increment property",
     )
 

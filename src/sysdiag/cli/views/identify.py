@@ -1,4 +1,5 @@
-"""Rich tables for an identified model: summary, parameters, poles, order grid."""
+"""Rich tables for an identified model: summary, parameters, poles, order grid, the automatic
+mode's candidates."""
 
 from __future__ import annotations
 
@@ -21,7 +22,35 @@ def model_tables(result: dict) -> list[Table]:
     tables.append(_poles(model))
     if result.get("grid"):
         tables.append(_grid(result["grid"]))
+    if model.info.get("auto"):
+        tables.append(_auto(model.info["auto"]))
     return tables
+
+
+def _auto(auto: dict) -> Table:
+    """The automatic mode's candidates, the winner marked, the rule and the reason below."""
+    table = Table(
+        title=f"automatic structure choice ({auto.get('holdout')})",
+        title_justify="left",
+        caption=f"rule: {auto.get('rule')}\nchosen: {auto.get('chosen')}, {auto.get('reason')}",
+        caption_justify="left",
+    )
+    for col in ("candidate", "n_params", "held-out RMS", "fit %", "time (s)", "note"):
+        table.add_column(col, justify="left" if col in ("candidate", "note") else "right")
+    for r in auto.get("candidates", []):
+        label = r["label"]
+        if r.get("selected"):
+            label = f"[bold]{label} *[/bold]"
+        note = r.get("note") or ("" if r.get("status") in ("ok", "summary") else r["status"])
+        table.add_row(
+            label,
+            number(r.get("n_params")),
+            number(r.get("heldout_rms"), ".4g"),
+            number(r.get("heldout_fit"), ".2f"),
+            number(r.get("time_s"), ".2f"),
+            note,
+        )
+    return table
 
 
 def _summary(model, path) -> Table:
@@ -101,6 +130,8 @@ def _grid(rows: list[dict]) -> Table:
             "na",
             "nb",
             "nc",
+            "nd",
+            "nf",
             "nk",
             "n_params",
             "loss",
@@ -109,8 +140,9 @@ def _grid(rows: list[dict]) -> Table:
             "bic",
             "fpe",
             "val_fit",
+            "note",
         )
-        if any(k in r for r in rows)
+        if any(r.get(k) not in (None, "") for r in rows)
     ]
     table = Table(title="order search", title_justify="left")
     for k in keys:

@@ -83,8 +83,9 @@ NUMERICAL_FLOOR = 1e-9
 #: data fitted exactly: ``(1000 eps)^2``); there no step can decrease it and the expected
 #: improvement, relative to a loss of rounding errors, means nothing.
 ROUNDING_LOSS = (1e3 * np.finfo(float).eps) ** 2
-#: BLAS threads during a fit: the tall-skinny QR factorisations and dot products gain nothing
-#: from threads, and oversubscribed BLAS threads slow them down up to tenfold.
+#: Default BLAS threads of a fit: the tall-skinny QR factorisations and dot products gain nothing
+#: from threads (OE(2,2,1) on 1e5 samples: no faster with 2 on 2 cores), and oversubscribed
+#: BLAS threads slow them down up to tenfold.
 BLAS_THREADS = 1
 #: Relative singular value (of the column-scaled Jacobian) below which it counts as singular.
 RANK_RTOL = 1e-11
@@ -377,7 +378,10 @@ def _finite_list(values) -> list[float | None]:
 
 
 def fit_pem(
-    datas: IOData | list[IOData], cfg: IdentifyConfig, progress: Progress | None = None
+    datas: IOData | list[IOData],
+    cfg: IdentifyConfig,
+    progress: Progress | None = None,
+    threads: int | None = None,
 ) -> Model:
     """Estimate an ARMAX, OE, BJ or general polynomial model by the prediction-error method.
 
@@ -393,6 +397,9 @@ def fit_pem(
         :func:`~sysdiag.identify.pem.start.initial_polys`).
     progress : callable, optional
         ``progress(iteration, max_iter)`` after every iteration (of each output in turn).
+    threads : int, optional
+        BLAS threads of the fit (``sysdiag identify --threads``); default ``BLAS_THREADS``.
+        The estimate does not depend on it beyond rounding.
 
     Returns
     -------
@@ -416,7 +423,8 @@ def fit_pem(
         Too few samples, non-finite loss, no decrease from the start point, or a singular
         Jacobian at the estimate (see the module docstring).
     """
-    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+    limit = BLAS_THREADS if threads is None else max(1, int(threads))
+    with threadpool_limits(limits=limit, user_api="blas"):
         return _fit(datas, cfg, progress)
 
 

@@ -4,12 +4,16 @@
 of the block-Hankel matrix ``[U_f; U_p; Y_p; Y_f]`` (:mod:`sysdiag.identify.subspace.hankel`,
 a sequential QR over chunks of samples, so memory does not grow with the record length), the
 order is read from the singular values of the weighted projection and the matrices are
-obtained by least squares (:mod:`sysdiag.identify.subspace.realize`). The model is
-``x+ = A x + B u + K e``, ``y = C x + D u + e`` (D is always estimated).
+obtained by least squares (:mod:`sysdiag.identify.subspace.realize`; N4SID is the robust
+combined algorithm of Van Overschee and De Moor, SLICOT's ``METH = 'C'``). The model is
+``x+ = A x + B u + K e``, ``y = C x + D u + e`` (D is always estimated). A model with poles
+outside the unit circle carries a warning, or, with ``identify.stabilize``, has them reflected
+inside.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -22,12 +26,13 @@ from sysdiag.identify.subspace.hankel import CHUNK_COLUMNS, hankel_columns, r_fa
 from sysdiag.identify.subspace.realize import (
     ZERO_SV_RTOL,
     Blocks,
-    abcd_n4sid,
     ac_from_gamma,
     bd_moesp,
+    bd_n4sid,
     kalman_gain,
     largest_log_gap,
     projection_svd,
+    reflect_unstable,
     residual_covariances,
     state_sequences,
 )
@@ -35,15 +40,21 @@ from sysdiag.model.statespace import fit_initial_state, simulate_discrete_ss
 from sysdiag.model.types import Model, StateSpaceBlock
 
 METHODS = ("n4sid", "moesp")
-#: Block rows when ``block_rows`` is None (raised to ``ceil(order / ny) + 1`` for a given order,
-#: lowered to what the data allow).
-DEFAULT_BLOCK_ROWS = 10
+#: Block rows when ``block_rows`` is None: ``ceil(BLOCK_ROWS_PER_LOG_N * ln N)`` for ``N``
+#: samples in all (a past horizon growing like ``log N``, which consistency needs, Bauer 2005;
+#: 14 for the 1000-sample dryer, close to SLICOT's 15), at least ``ceil(order / ny) + 1``.
+BLOCK_ROWS_PER_LOG_N = 2.0
+#: The default keeps the Hankel matrix to at most this many rows ``2 s (nu + ny)`` (the cost of
+#: the compression grows with their square), unless the order needs more.
+MAX_DEFAULT_HANKEL_ROWS = 240
 #: Fewest block rows: the shift invariance needs ``s - 1 >= 1``.
 MIN_BLOCK_ROWS = 2
 #: ``U_f`` counts as rank deficient below this ratio of extreme diagonal entries of its factor.
 EXCITATION_RTOL = 1e-8
 #: Samples simulated at a time when evaluating the fit.
 SEGMENT_SAMPLES = 65_536
+#: A pole with ``|p| >= UNSTABLE_ABS`` makes the model unstable (warning, or reflected).
+UNSTABLE_ABS = 1.0
 
 ORDER_RULE = "largest logarithmic gap of the singular values (SLICOT IB01OD with TOL < 0)"
 
@@ -62,9 +73,9 @@ def fit_subspace(
         (preprocessing is the caller's job). Each record contributes its own Hankel columns.
     cfg : IdentifyConfig
         ``structure`` ("moesp" or "n4sid"), ``order`` (None: the ``n`` in
-        ``1 .. ny (s - 1)`` maximising ``log(sv[n-1] / sv[n])``, SLICOT's rule) and
-        ``block_rows`` ``s`` (None: ``DEFAULT_BLOCK_ROWS``, at least ``ceil(order / ny) + 1``,
-        at most what the data allow).
+        ``1 .. ny (s - 1)`` maximising ``log(sv[n-1] / sv[n])``, SLICOT's rule),
+        ``block_rows`` ``s`` (None: see :func:`choose_block_rows`) and ``stabilize`` (reflect
+        poles outside the unit circle, ``p -> 1 / conj(p)``, and refit ``B, D``).
     progress : callable, optional
         ``progress(done, total)`` in Hankel columns while compressing the data.
 
@@ -83,7 +94,9 @@ def fit_subspace(
         ``singular_values`` (all ``ny s`` of them, from the unscaled R factor, comparable to
         SLICOT IB01AD's SV), ``n_hankel_columns``, ``kalman_gain`` (``"riccati"`` or why K = 0),
         ``noise_covariances`` (``Q, S, R`` of the state-equation residuals),
-        ``innovation_covariance_riccati``, ``warnings``.
+        ``innovation_covariance_riccati``, ``max_abs_pole``, ``stabilized`` (None, or the
+        poles reflected and ``max_abs_pole_before``), ``warnings`` (among them one for a model
+        left unstable).
 
     Raises
     ------
@@ -116,9 +129,10 @@ def fit_subspace(
             hint=f"use an order of at most {rank}",
         )
     warnings = _excitation_warnings(blocks)
-    ss, noise_info = _system_matrices(blocks, u_svd, sv, n, method, n_columns)
+    ss, noise_info = _system_matrices(blocks, u_svd, sv, n, method, n_columns, cfg.stabilize)
     if noise_info["kalman_gain"] != "riccati":
         warnings.append(noise_info["kalman_gain"])
+    warnings.extend(_stability_warnings(noise_info, method))
     fit, noise = fit_summary(ss, records)
     info = {
         "method": method,
@@ -146,17 +160,30 @@ def fit_subspace(
     )
 
 
-def _system_matrices(blocks: Blocks, u_svd, sv, n: int, method: str, n_columns: int):
-    """``(A, B, C, D, K)`` of order `n` and the noise details recorded in ``info``."""
+def _system_matrices(
+    blocks: Blocks, u_svd, sv, n: int, method: str, n_columns: int, stabilize: bool = False
+):
+    """``(A, B, C, D, K)`` of order `n` and the noise and stability details for ``info``."""
     l = blocks.l  # noqa: E741
     gamma = u_svd[:, :n] * np.sqrt(sv[:n])
-    xs, xs1 = state_sequences(blocks, gamma)
+    a, c = ac_from_gamma(gamma, l)
+    poles = np.linalg.eigvals(a)
+    stabilized = None
+    if stabilize and np.max(np.abs(poles)) > UNSTABLE_ABS:
+        a, reflected = reflect_unstable(a)
+        stabilized = {
+            "rule": "poles p with |p| > 1 reflected to 1 / conj(p); B, D refitted",
+            "reflected_poles": [[p.real, p.imag] for p in reflected],
+            "max_abs_pole_before": float(np.max(np.abs(poles))),
+        }
     if method == "moesp":
-        a, c = ac_from_gamma(gamma, l)
         b, d = bd_moesp(blocks, u_svd[:, n:], a, c)
+        xs, xs1 = state_sequences(blocks, gamma)
+        q, s_cov, r_cov = residual_covariances(blocks, xs, xs1, a, b, c, d, n_columns)
     else:
-        a, b, c, d = abcd_n4sid(blocks, xs, xs1)
-    q, s_cov, r_cov = residual_covariances(blocks, xs, xs1, a, b, c, d, n_columns)
+        b, d, w, v = bd_n4sid(blocks, a, c)
+        k_cols = max(int(n_columns), 1)
+        q, s_cov, r_cov = w @ w.T / k_cols, w @ v.T / k_cols, v @ v.T / k_cols
     y_s = blocks.yf[:l]
     power = float(np.max(np.linalg.eigvalsh(y_s @ y_s.T))) / n_columns
     k, re, gain_status = kalman_gain(a, c, q, s_cov, r_cov, output_power=power)
@@ -164,8 +191,30 @@ def _system_matrices(blocks: Blocks, u_svd, sv, n: int, method: str, n_columns: 
         "kalman_gain": gain_status,
         "noise_covariances": {"Q": q.tolist(), "S": s_cov.tolist(), "R": r_cov.tolist()},
         "innovation_covariance_riccati": np.atleast_2d(re).tolist(),
+        "max_abs_pole": float(np.max(np.abs(np.linalg.eigvals(a)))) if n else 0.0,
+        "stabilized": stabilized,
     }
     return StateSpaceBlock(a, b, c, d, k), noise_info
+
+
+def _stability_warnings(noise_info: dict, method: str) -> list[str]:
+    """The warning for a model left unstable, and the note that poles were reflected."""
+    out = []
+    stab = noise_info["stabilized"]
+    if stab is not None:
+        out.append(
+            f"{method.upper()}: {len(stab['reflected_poles'])} pole(s) outside the unit circle "
+            f"(largest |p| {stab['max_abs_pole_before']:.4g}) reflected to 1/conj(p) "
+            f"(identify.stabilize); B, D refitted, largest |p| now {noise_info['max_abs_pole']:.4g}"
+        )
+    if noise_info["max_abs_pole"] >= UNSTABLE_ABS:
+        out.append(
+            f"{method.upper()} model is unstable: largest pole magnitude "
+            f"{noise_info['max_abs_pole']:.4g} >= 1, so its simulation diverges; lower the "
+            "order, change identify.block_rows, or set identify.stabilize (--stabilize) to "
+            "reflect the poles into the unit circle"
+        )
+    return out
 
 
 def max_block_rows(lengths: list[int], m: int, l: int) -> int:  # noqa: E741
@@ -210,8 +259,10 @@ def choose_block_rows(
     m, l : int
         Numbers of inputs and outputs.
     requested : int or None
-        ``cfg.block_rows``; None picks ``DEFAULT_BLOCK_ROWS`` (at least ``ceil(order / l) + 1``,
-        at most :func:`max_block_rows`).
+        ``cfg.block_rows``. None: ``ceil(BLOCK_ROWS_PER_LOG_N * ln(sum N_k))``, lowered so that
+        the Hankel matrix has at most ``MAX_DEFAULT_HANKEL_ROWS`` rows ``2 s (m + l)``, raised
+        to ``ceil(order / l) + 1`` for a given order and to ``MIN_BLOCK_ROWS``, and at most
+        :func:`max_block_rows`.
     order : int or None
         ``cfg.order``.
 
@@ -227,7 +278,7 @@ def choose_block_rows(
     """
     s_max = max_block_rows(lengths, m, l)
     if requested is None:
-        s = DEFAULT_BLOCK_ROWS if order is None else max(DEFAULT_BLOCK_ROWS, -(-order // l) + 1)
+        s = default_block_rows(sum(lengths), m, l, order)
         s = max(min(s, s_max), min(MIN_BLOCK_ROWS, s_max))
     else:
         s = int(requested)
@@ -252,6 +303,31 @@ def choose_block_rows(
             hint=f"use at least {s_needed} block rows (the data allow at most {s_max})",
         )
     return s
+
+
+def default_block_rows(n_samples: int, m: int, l: int, order: int | None) -> int:  # noqa: E741
+    """The block rows the data length and order ask for, before the data's own limit.
+
+    Parameters
+    ----------
+    n_samples : int
+        Samples in all records together.
+    m, l : int
+        Numbers of inputs and outputs.
+    order : int or None
+        The requested order.
+
+    Returns
+    -------
+    int
+        ``ceil(BLOCK_ROWS_PER_LOG_N * ln N)``, at most ``MAX_DEFAULT_HANKEL_ROWS / (2 (m + l))``,
+        at least ``ceil(order / l) + 1`` and ``MIN_BLOCK_ROWS``.
+    """
+    s = math.ceil(BLOCK_ROWS_PER_LOG_N * math.log(max(n_samples, 2)))
+    s = min(s, MAX_DEFAULT_HANKEL_ROWS // (2 * (m + l)))
+    if order is not None:
+        s = max(s, -(-order // l) + 1)
+    return max(s, MIN_BLOCK_ROWS)
 
 
 def fit_summary(ss: StateSpaceBlock, records: list[IOData]) -> tuple[dict, np.ndarray]:
@@ -280,13 +356,15 @@ def fit_summary(ss: StateSpaceBlock, records: list[IOData]) -> tuple[dict, np.nd
     else:
         e, e_sim, y = np.vstack(errors), np.vstack(sims), np.vstack([rec.y for rec in records])
     del errors, sims
-    fit = information_criteria(e, n_params)
-    fit["fit_percent_prediction"] = _fit_percent(y, e)
-    fit["fit_percent_simulation"] = _fit_percent(y, e_sim)
-    fit["fit_percent"] = fit["fit_percent_prediction"]
-    fit["initial_state"] = "estimated"
-    dof = max(e.shape[0] - n_params / l, 1.0)
-    return fit, e.T @ e / dof
+    # an unstable model's errors overflow: its figures are inf or NaN (and it has a warning)
+    with np.errstate(all="ignore"):
+        fit = information_criteria(e, n_params)
+        fit["fit_percent_prediction"] = _fit_percent(y, e)
+        fit["fit_percent_simulation"] = _fit_percent(y, e_sim)
+        fit["fit_percent"] = fit["fit_percent_prediction"]
+        fit["initial_state"] = "estimated"
+        dof = max(e.shape[0] - n_params / l, 1.0)
+        return fit, e.T @ e / dof
 
 
 def prediction_errors(ss: StateSpaceBlock, u: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -18,9 +18,21 @@ number of samples.
 * MOESP: ``A, C`` from the shift invariance of ``Gamma_s`` (least squares), ``B, D`` from
   ``U_2^T L_31 = U_2^T T(B, D) L_11`` with ``T`` the block-Toeplitz matrix of Markov parameters
   (Verhaegen's approach; linear least squares in ``B, D``).
-* N4SID: ``[X_(s+1); y_s] = [A B; C D] [X_s; u_s] + [w; v]`` by least squares.
-* Both: ``Q, S, R`` are the sample covariances of the residuals ``w, v`` of the state equations
-  and ``K`` the steady-state Kalman gain from the filter Riccati equation.
+* N4SID: the robust combined algorithm of Van Overschee and De Moor (1996, sec. 4.3.3, fig.
+  4.8), SLICOT IB01BD's ``METH = 'C'``. ``A, C`` as for MOESP (the algorithm's least-squares
+  step for ``A, C`` on the orthogonal-projection states, with a free ``K U_f`` term, gives the
+  shift-invariance solution), then ``Gamma`` is rebuilt from ``A, C`` and ``B, D`` solve,
+  linearly, ``[Gamma_(s-1)^+ Z_(s+1); y_s] = [A; C] Gamma_s^+ Z_s + K(B, D) U_f + rho`` with
+  the orthogonal projections ``Z_s = Y_f / [U_f; W_p]``, ``Z_(s+1) = Y_f^- / [U_f; W_p^+]``.
+  The regression ``[X_(s+1); y_s] = [A B; C D] [X_s; u_s]`` on the two oblique-projection state
+  sequences (their algorithm 1, used here before) is biased for coloured inputs, the two
+  sequences coming from Kalman filters with different initial states: on real records it gave
+  poles far outside the unit circle where the data are stable.
+* ``Q, S, R`` are the sample covariances of the residuals ``w, v`` of the state equations
+  (MOESP: on the oblique-projection states; N4SID: ``rho``) and ``K`` the steady-state Kalman
+  gain from the filter Riccati equation.
+* Poles outside the unit circle can be reflected inside (:func:`reflect_unstable`), ``B, D``
+  then being refitted.
 """
 
 from __future__ import annotations
@@ -242,23 +254,121 @@ def bd_moesp(b: Blocks, u2: np.ndarray, a: np.ndarray, c: np.ndarray):
     return theta[l * m :].reshape(n, m), theta[: l * m].reshape(l, m)
 
 
-def abcd_n4sid(b: Blocks, xs: np.ndarray, xs1: np.ndarray):
-    """``[A B; C D]`` from ``[X_(s+1); y_s] = [A B; C D] [X_s; u_s]`` by least squares.
+def extended_observability(a: np.ndarray, c: np.ndarray, s: int) -> np.ndarray:
+    """``Gamma_s = [C; C A; ...; C A^(s-1)]``.
+
+    Parameters
+    ----------
+    a, c : ndarray
+        ``A`` (``n x n``) and ``C`` (``l x n``).
+    s : int
+        Block rows.
+
+    Returns
+    -------
+    ndarray, shape (l s, n)
+    """
+    rows = [c]
+    for _ in range(s - 1):
+        rows.append(rows[-1] @ a)
+    return np.vstack(rows)
+
+
+def bd_n4sid(b: Blocks, a: np.ndarray, c: np.ndarray):
+    """``B, D`` of the robust N4SID given ``A, C``, and the state-equation residuals.
+
+    Minimises ``||T - K(B, D) U_f||_F`` with ``T = [Gamma_(s-1)^+ Z_(s+1) - A Gamma_s^+ Z_s;
+    y_s - C Gamma_s^+ Z_s]`` and (Van Overschee and De Moor 1996, sec. 4.3.3)
+    ``K = [[B, Gamma_(s-1)^+ H_(s-1)] - A Gamma_s^+ H_s; [D, 0] - C Gamma_s^+ H_s]``, where
+    ``H_s`` is the block-Toeplitz matrix of the Markov parameters ``D, C B, C A B, ...`` and
+    ``Gamma`` is rebuilt from ``A, C``. ``K`` is linear in ``(B, D)``.
 
     Parameters
     ----------
     b : Blocks
         The split R factor.
-    xs, xs1 : ndarray, shape (n, 2s(m+l))
-        State sequences from :func:`state_sequences`.
+    a, c : ndarray
+        ``A`` and ``C``.
 
     Returns
     -------
-    A, B, C, D : ndarray
+    B : ndarray, shape (n, m)
+    D : ndarray, shape (l, m)
+    w, v : ndarray, shape (n, 2s(m+l)) and (l, 2s(m+l))
+        Coordinates of the residuals ``rho`` of the state and output equations.
     """
-    n = xs.shape[0]
-    theta = lstsq_right(np.vstack([xs1, b.yf[: b.l]]), np.vstack([xs, b.uf[: b.m]]))
-    return theta[:n, :n], theta[:n, n:], theta[n:, :n], theta[n:, n:]
+    s, m, l, n = b.s, b.m, b.l, a.shape[0]  # noqa: E741
+    z_s = _orthogonal(b.yf, np.vstack([b.uf, b.up, b.yp]))
+    z_s1 = _orthogonal(b.yf[l:], np.vstack([b.uf, b.up, b.yp, b.yf[:l]]))
+    gamma = extended_observability(a, c, s)
+    g_pinv = linalg.pinv(gamma, rtol=RANK_RTOL)
+    g1_pinv = linalg.pinv(gamma[:-l], rtol=RANK_RTOL)
+    x_s = g_pinv @ z_s
+    target = np.vstack([g1_pinv @ z_s1 - a @ x_s, b.yf[:l] - c @ x_s])
+    obs = gamma.reshape(s, l, n)
+    left = np.vstack([a @ g_pinv, c @ g_pinv])  # (n + l, l s)
+    columns = []
+    for p in range(l * m + n * m):  # the entries of D, then those of B (row-major)
+        markov = np.zeros((s, l, m))
+        direct = np.zeros((n + l, m))
+        if p < l * m:
+            markov[0].flat[p] = 1.0
+            direct[n:].flat[p] = 1.0
+        else:
+            i, j = divmod(p - l * m, m)
+            markov[1:, :, j] = obs[:-1, :, i]
+            direct[i, j] = 1.0
+        h = _toeplitz(markov)
+        gain = -left @ h
+        gain[:, :m] += direct
+        gain[:n, m:] += g1_pinv @ h[: l * (s - 1), : m * (s - 1)]
+        columns.append((gain @ b.uf).ravel())
+    design = np.column_stack(columns)
+    theta = linalg.lstsq(design, target.ravel(), cond=RANK_RTOL, check_finite=False)[0]
+    rho = (target.ravel() - design @ theta).reshape(target.shape)
+    return theta[l * m :].reshape(n, m), theta[: l * m].reshape(l, m), rho[:n], rho[n:]
+
+
+def _orthogonal(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Orthogonal projection of the rows of `y` on the row space of `x` (coordinates)."""
+    return lstsq_right(y, x) @ x
+
+
+def reflect_unstable(a: np.ndarray) -> tuple[np.ndarray, list[complex]]:
+    """``A`` with every eigenvalue ``|p| > 1`` replaced by ``1 / conj(p)``.
+
+    Works on the real Schur form ``A = Z T Z'``: a diagonal block (1 x 1, or 2 x 2 for a
+    complex pair) whose eigenvalues lie outside the unit circle is divided by ``|p|^2``, which
+    moves ``p`` to ``p / |p|^2 = 1 / conj(p)`` and leaves the other eigenvalues as they are
+    (no eigenvector matrix is inverted).
+
+    Parameters
+    ----------
+    a : ndarray, shape (n, n)
+
+    Returns
+    -------
+    A : ndarray, shape (n, n)
+        The reflected matrix (a copy of `a` when no eigenvalue is outside).
+    reflected : list of complex
+        The eigenvalues that were reflected, as they were before.
+    """
+    t, z = linalg.schur(a, output="real")
+    n = t.shape[0]
+    reflected: list[complex] = []
+    k = 0
+    while k < n:
+        size = 2 if k + 1 < n and t[k + 1, k] != 0.0 else 1
+        block = t[k : k + size, k : k + size]
+        eig = np.linalg.eigvals(block)
+        mag2 = float(np.max(np.abs(eig)) ** 2)
+        if mag2 > 1.0:
+            reflected.extend(complex(e) for e in eig)
+            t[k : k + size, k : k + size] = block / mag2
+        k += size
+    if not reflected:
+        return a.copy(), []
+    return z @ t @ z.T, reflected
 
 
 def residual_covariances(b: Blocks, xs, xs1, a, bb, c, d, n_columns: int):
