@@ -32,6 +32,8 @@ VARIANTS = {
     "displacement": ("nozzle-displacement.yaml", "disp_m", "OE nb=2 nf=2 nk=1"),
     "acceleration": ("nozzle.yaml", "accel_m_s2", "OE nb=3 nf=2 nk=0"),
 }
+#: (unit, quantity) the column names' suffixes give the output channel.
+OUTPUT_UNITS = {"displacement": ("m", "displacement"), "acceleration": ("m/s^2", "acceleration")}
 
 
 def _run_ok(*args) -> None:
@@ -56,7 +58,7 @@ def nozzle(request, tmp_path_factory):
     records = {
         e: _imported(tmp, cfg, e, output) for e in ("estimation", "validation", "stiffness_fault")
     }
-    return {"tmp": tmp, "records": records, "label": label}
+    return {"tmp": tmp, "records": records, "label": label, "output": OUTPUT_UNITS[name]}
 
 
 def test_no_flags_pipeline_gives_m_k_c_and_a_working_baseline(nozzle, sysdiag):
@@ -66,6 +68,9 @@ def test_no_flags_pipeline_gives_m_k_c_and_a_working_baseline(nozzle, sysdiag):
     assert r.code == EXIT_OK, r.err
     assert "automatic structure choice" in r.out and nozzle["label"] in r.out
     art = json.loads(model.read_text())
+    (inp,), (out,) = art["inputs"], art["outputs"]
+    assert (inp["unit"], inp["quantity"]) == ("N", "force")
+    assert (out["unit"], out["quantity"]) == nozzle["output"]
     auto = art["info"]["auto"]
     assert art["structure"] == "oe" and auto["chosen"] == nozzle["label"]
     assert sum(c["selected"] for c in auto["candidates"]) == 1 and auto["reason"]
