@@ -35,8 +35,10 @@ def _auto(auto: dict) -> Table:
         caption=f"rule: {auto.get('rule')}\nchosen: {auto.get('chosen')}, {auto.get('reason')}",
         caption_justify="left",
     )
-    for col in ("candidate", "n_params", "held-out RMS", "fit %", "time (s)", "note"):
-        table.add_column(col, justify="left" if col in ("candidate", "note") else "right")
+    table.add_column("candidate", no_wrap=True)  # a structure and its orders read as one
+    for col in ("n_params", "held-out RMS", "fit %", "time (s)"):
+        table.add_column(col, justify="right")
+    table.add_column("note")
     for r in auto.get("candidates", []):
         label = r["label"]
         if r.get("selected"):
