@@ -28,7 +28,18 @@ Thresholds
     extrapolated into the tail with the theoretical tail shape: ``P(M > h) = C exp(-h)`` for
     maxima of log-likelihood-ratio CUSUMs (Wald's identity), ``C h^2 exp(-h)`` for the GLR of a
     two-parameter change; ``C`` is fitted at the empirical ``1 - TAIL_FRACTION`` quantile. The
-    simulations are cached per record length within a process. The GLR's ``h^2`` (not the
+    simulations are cached per record length within a process, drawn a block of records at a
+    time from one seeded stream (the same values as one draw of all of them, so the same seed
+    gives the same threshold, and memory stays at :data:`MC_BLOCK_SAMPLES` samples).
+
+    Records longer than :data:`NULL_MAX_SAMPLES` use the null of that length, scaled: the
+    CUSUM's maximum over ``m`` post-warm-up samples has ``P(M > h) ~ m K exp(-h)`` (its excursions
+    above a high level are rare and independent), so the threshold and the p-value move by
+    ``log(m / m_sim)``; the GLR runs on a grid of :data:`GLR_MAX_BLOCKS` blocks with a shortest
+    segment that is the same fraction of the record, so in block units the long record's
+    statistic is the simulated one's (Gaussian block sums; the finite-sample bias of a segment
+    variance is below a percent at a hundred samples per block) and its null is used as it is.
+    The null's memory and time then do not grow with the record. The GLR's ``h^2`` (not the
     ``h`` of a scan over the change time alone) is that of a scan over two free times, the
     change ``j`` and the end ``k``: ``G(j, k)`` is a two-parameter likelihood ratio over a
     two-dimensional index set. With ``h exp(-h)`` the 0.17 % threshold of 146- and 296-sample
@@ -51,8 +62,12 @@ from sysdiag.stats.multiple import alpha_split
 GLR_MAX_BLOCKS = 200
 #: Smallest warm-up / segment in samples, whatever the fraction.
 MIN_SEGMENT_SAMPLES = 20
-#: Simulated records processed at once.
-MC_CHUNK = 50
+#: Simulated records processed at once (at most).
+MC_CHUNK = 20
+#: Samples of simulated records held at once: fewer records per block for long ones.
+MC_BLOCK_SAMPLES = 1_000_000
+#: Longest simulated null record; longer records scale its null (see the module docstring).
+NULL_MAX_SAMPLES = 20_000
 #: Simulated records per GLR batch (the surface is blocks x blocks per record).
 GLR_CHUNK = 8
 #: Name in the report of each tail law of :func:`~sysdiag.diagnosis.residuals.tail_threshold`.
@@ -68,13 +83,14 @@ def min_segment(n: int, fraction: float) -> int:
 
 def _monte_carlo_result(
     name: str, stat: float, thr: float, alpha: float, null_s: np.ndarray, shape: str, ny: int,
-    times: tuple[float | None, float | None], details: dict,
+    times: tuple[float | None, float | None], details: dict, shift: float = 0.0,
 ) -> DetectorResult:  # fmt: skip
     """A change detector's result against its simulated null: the p-value from the tail law,
     times the outputs (the largest statistic over ``ny`` of them was taken); ``times`` are the
-    alarm and change times."""
-    p = tail_p(stat, null_s, shape) * ny
-    details = {**details, "null_runs": int(null_s.size), "null_mean": float(null_s.mean())}
+    alarm and change times; ``shift`` carries a shorter simulated null to the record's length."""
+    p = tail_p(stat - shift, null_s, shape) * ny
+    null_mean = float(null_s.mean()) + shift
+    details = {**details, "null_runs": int(null_s.size), "null_mean": null_mean}
     return DetectorResult(
         name, stat, thr, bool(stat > thr), alpha, min(1.0, p),
         method=f"Monte Carlo null (white Gaussian residuals), {TAIL_NAMES[shape]} tail",
@@ -121,15 +137,34 @@ def cusum_paths(e: np.ndarray, warm: int, rho: float, nu: float) -> np.ndarray:
     return out
 
 
+def white_records(seed: int, runs: int, n: int, rows: int):
+    """``runs`` white Gaussian records of ``n`` samples from one seeded stream, ``rows`` at a
+    time (together the same values as ``default_rng(seed).standard_normal((runs, n))``)."""
+    rng = np.random.default_rng(seed)
+    rows = max(1, min(rows, MC_BLOCK_SAMPLES // max(n, 1)))
+    for start in range(0, runs, rows):
+        yield rng.standard_normal((min(rows, runs - start), n))
+
+
+def null_length(n: int) -> int:
+    """Length of the simulated null records for a record of ``n`` samples."""
+    return min(n, NULL_MAX_SAMPLES)
+
+
 @lru_cache(maxsize=32)
 def _cusum_null(n: int, warm: int, rho: float, nu: float, runs: int, seed: int) -> np.ndarray:
-    return _cusum_maxima(np.random.default_rng(seed).standard_normal((runs, n)), warm, rho, nu)
-
-
-def _cusum_maxima(records: np.ndarray, warm: int, rho: float, nu: float) -> np.ndarray:
-    out = [cusum_paths(records[i : i + MC_CHUNK], warm, rho, nu).max(axis=(0, 2))
-           for i in range(0, records.shape[0], MC_CHUNK)]  # fmt: skip
+    out = [cusum_paths(block, warm, rho, nu).max(axis=(0, 2))
+           for block in white_records(seed, runs, n, MC_CHUNK)]  # fmt: skip
     return np.sort(np.concatenate(out))
+
+
+def cusum_null(n: int, fraction: float, rho: float, nu: float, runs: int, seed: int):
+    """The CUSUM's null maxima for a record of ``n`` samples and the log-shift that carries them
+    to that length (0 up to :data:`NULL_MAX_SAMPLES`; see the module docstring)."""
+    n_sim = null_length(n)
+    warm, warm_sim = min_segment(n, fraction), min_segment(n_sim, fraction)
+    null_s = _cusum_null(n_sim, warm_sim, rho, nu, runs, seed)
+    return null_s, math.log((n - warm) / (n_sim - warm_sim))
 
 
 def cusum_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]:
@@ -154,8 +189,10 @@ def cusum_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]
     n, ny = res.e.shape
     warm = min_segment(n, cfg.change_min_segment)
     rho, nu = float(cfg.cusum_variance_ratio), float(cfg.cusum_mean_shift)
-    null_s = _cusum_null(n, warm, rho, nu, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
-    thr = tail_threshold(null_s, alpha_split(alpha, ny), "exp")
+    null_s, shift = cusum_null(
+        n, cfg.change_min_segment, rho, nu, cfg.monte_carlo_runs, cfg.monte_carlo_seed
+    )
+    thr = tail_threshold(null_s, alpha_split(alpha, ny), "exp") + shift
     per_output = [cusum_paths(res.e[:, i][None, :], warm, rho, nu)[:, 0, :] for i in range(ny)]
     out = int(np.argmax([p.max() for p in per_output]))  # same null for every output
     paths = per_output[out]
@@ -171,9 +208,10 @@ def cusum_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]
         zero = np.flatnonzero(path == 0.0)
         k0 = int(zero[-1]) + 1 if zero.size else 0
         alarm_time, change_time = float(res.time[warm + k]), float(res.time[warm + min(k0, k)])
-    details = {"output": out, "warmup_samples": warm, "rho": rho, "nu": nu, "change": kind}
+    details = {"output": out, "warmup_samples": warm, "rho": rho, "nu": nu, "change": kind,
+               "null_samples": null_length(n), "null_shift": shift}  # fmt: skip
     result = _monte_carlo_result("cusum", stat, thr, alpha, null_s, "exp", ny,
-                                 (alarm_time, change_time), details)  # fmt: skip
+                                 (alarm_time, change_time), details, shift)  # fmt: skip
     return result, {"time": res.time[warm:], "statistic": g, "threshold": thr}
 
 
@@ -221,14 +259,17 @@ def glr_surface(e: np.ndarray, edges: np.ndarray, seg: int) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _glr_null(n: int, seg: int, runs: int, seed: int) -> np.ndarray:
-    records = np.random.default_rng(seed + 1).standard_normal((runs, n))
-    return _glr_maxima(records, _grid(n), seg)
-
-
-def _glr_maxima(records: np.ndarray, edges: np.ndarray, seg: int) -> np.ndarray:
-    out = [glr_surface(records[i : i + GLR_CHUNK], edges, seg).max(axis=(1, 2))
-           for i in range(0, records.shape[0], GLR_CHUNK)]  # fmt: skip
+    edges = _grid(n)
+    out = [glr_surface(block, edges, seg).max(axis=(1, 2))
+           for block in white_records(seed + 1, runs, n, GLR_CHUNK)]  # fmt: skip
     return np.sort(np.concatenate(out))
+
+
+def glr_null(n: int, fraction: float, runs: int, seed: int) -> np.ndarray:
+    """The GLR's null maxima for a record of ``n`` samples (simulated at
+    :func:`null_length`, used as they are: see the module docstring)."""
+    n_sim = null_length(n)
+    return _glr_null(n_sim, min_segment(n_sim, fraction), runs, seed)
 
 
 def glr_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]:
@@ -239,7 +280,7 @@ def glr_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]:
     n, ny = res.e.shape
     seg = min_segment(n, cfg.change_min_segment)
     edges = _grid(n)
-    null_s = _glr_null(n, seg, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
+    null_s = glr_null(n, cfg.change_min_segment, cfg.monte_carlo_runs, cfg.monte_carlo_seed)
     thr = tail_threshold(null_s, alpha_split(alpha, ny), GLR_TAIL)
     surfaces = [glr_surface(res.e[:, i][None, :], edges, seg)[0] for i in range(ny)]
     out = int(np.argmax([s.max() for s in surfaces]))  # same null for every output
@@ -253,7 +294,8 @@ def glr_test(res: Residuals, alpha: float, cfg) -> tuple[DetectorResult, dict]:
         j = int(np.argmax(g[:, -1]))
         change_time = float(res.time[min(edges[j], n - 1)])
     stat_series = np.where(np.isfinite(per_k), per_k, 0.0)
-    details = {"output": out, "min_segment_samples": seg, "blocks": int(edges.size - 1)}
+    details = {"output": out, "min_segment_samples": seg, "blocks": int(edges.size - 1),
+               "null_samples": null_length(n)}  # fmt: skip
     result = _monte_carlo_result("glr", stat, thr, alpha, null_s, GLR_TAIL, ny,
                                  (alarm_time, change_time), details)  # fmt: skip
     t_edges = res.time[np.clip(edges - 1, 0, n - 1)]
