@@ -6,8 +6,8 @@ CONFIG  := $(ROOT)/configs/nozzle.yaml
 CONFIG_X := $(ROOT)/configs/nozzle-displacement.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify bode params diagnose pid clean
-all: acquire identify bode params diagnose pid
+.PHONY: all acquire identify bode params diagnose pid report clean
+all: acquire identify bode params diagnose pid report
 
 acquire: $(RUNS)/data.h5 $(RUNS)/valid.h5 $(RUNS)/pulse.csv $(RUNS)/today.h5 $(RUNS)/data_disp.h5
 
@@ -69,6 +69,11 @@ pid: $(RUNS)/pid.json
 # with SIMC, IMC and Ziegler-Nichols on the same plant.
 $(RUNS)/pid.json: $(ROOT)/configs/nozzle-gimbal.yaml | $(RUNS)
 	$(SYSDIAG) pid -c $(ROOT)/configs/nozzle-gimbal.yaml -o $@ --plot $(RUNS)/pid
+
+# One self-contained HTML page of the run (verdicts, model, Bode, parameters, plots), rewritten
+# after every other target.
+report: acquire identify bode params diagnose pid
+	$(SYSDIAG) report $(RUNS) -o $(RUNS)/report.html -q
 
 clean:
 	rm -rf $(RUNS)

@@ -5,8 +5,8 @@ SYSDIAG ?= $(shell command -v sysdiag 2>/dev/null || echo $(ROOT)/.venv/bin/sysd
 CONFIG  := $(ROOT)/configs/trms.yaml
 RUNS    := runs
 
-.PHONY: all acquire identify params validate shape clean
-all: acquire identify params validate shape
+.PHONY: all acquire identify params validate shape report clean
+all: acquire identify params validate shape report
 
 acquire: $(RUNS)/estimation.h5 $(RUNS)/valid_3211.h5 $(RUNS)/valid_doublet.h5
 
@@ -57,6 +57,11 @@ shape: $(RUNS)/shaped.csv
 $(RUNS)/shaped.csv: $(RUNS)/model.json $(CONFIG)
 	$(SYSDIAG) shape $(RUNS)/model.json --command doublet -c $(CONFIG) -o $@ \
 	    --report $(RUNS)/shaping.json --plot $(RUNS)/shaping
+
+# One self-contained HTML page of the run (verdicts, model, Bode, parameters, plots), rewritten
+# after every other target.
+report: acquire identify params validate shape
+	$(SYSDIAG) report $(RUNS) -o $(RUNS)/report.html -q
 
 clean:
 	rm -rf $(RUNS)

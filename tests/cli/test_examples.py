@@ -101,6 +101,23 @@ def _identify_fit(argv: list[str]) -> list[float]:
     return json.loads(Path(model_path).read_text())["fit"]["fit_percent"]
 
 
+def _check_reports(folder: Path) -> None:
+    """The README's reports in headless Chromium (when it is installed): drawn, offline, and
+    saying what the artifacts say (the same checks as tests/cli/test_report.py, on this run)."""
+    from _browser import chromium_path
+    from test_report import _check_page, _printed_equals
+
+    if chromium_path() is None:
+        return
+    for name in ("nozzle", "trms"):
+        facts = _check_page(folder / "runs" / name, folder)
+        if name == "nozzle":
+            assert facts["verdicts"][0]["text"].startswith("fault: stiffness -1.0 %")
+            params = json.loads((folder / "runs/nozzle/params.json").read_text())["parameters"]
+            for name in ("m", "k", "c"):
+                assert _printed_equals(facts["params"][name], params[name]["value"]), name
+
+
 @pytest.fixture
 def fresh_folder(tmp_path, monkeypatch):
     for name in ("configs", "examples"):
@@ -114,6 +131,7 @@ def test_readme_pipeline_then_every_help_example(fresh_folder, capsys):
     assert len(readme) >= 15, "the README's pipeline block was not found"
     for line in readme:
         _run_line(line, capsys)
+    _check_reports(fresh_folder)
     examples = _help_examples(capsys)
     assert len(examples) >= 25
     fits = {}

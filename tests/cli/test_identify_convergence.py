@@ -170,7 +170,10 @@ def test_noise_free_data_converge_at_machine_precision(sysdiag, tmp_path):
     cfg = CONFIGS / "trms.yaml"
     r = sysdiag("acquire", "-c", cfg, "--set", "acquire.noise=null", "-o", data, "-q")
     assert r.code == 0, r.err
-    r = sysdiag("identify", data, "-c", cfg, "-o", out, "-q")
+    # the record starts at rest: removing its means (the default) would add a transient that
+    # no ARMAX of the plant's orders fits exactly, and this test is about the exact fit
+    keep_levels = ("--set", "identify.preprocess.remove_mean=false")
+    r = sysdiag("identify", data, "-c", cfg, *keep_levels, "-o", out, "-q")
     assert r.code == 0, r.err
     payload = json.loads(out.read_text())
     assert payload["converged"] is True

@@ -215,4 +215,5 @@ def test_every_structure_has_an_estimator():
     y, u = random_record(300, 1, seed=6)
     result = fit(IOData(u, y, 1.0), IdentifyConfig(na=1, nb=1))
     assert isinstance(result, FitResult) and result.grid is None and result.trajectory is None
-    assert result.model.info["data_sha256"] and result.model.preprocessing == {"steps": {}}
+    assert result.model.info["data_sha256"]
+    assert set(result.model.preprocessing["steps"]) == {"remove_mean"}  # the default

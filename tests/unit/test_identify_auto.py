@@ -280,6 +280,9 @@ def test_a_subspace_order_above_max_order_still_gives_pem_candidates():
     cfg = IdentifyConfig(order=9, auto=AutoConfig(max_order=4))
     model = fit(_oe_record(OE2, 3000, seed=13), cfg).model
     pem = [r for r in model.info["auto"]["candidates"] if r["structure"] in ("oe", "armax", "bj")]
-    assert len(pem) == 3 * 3  # orders 4, 3, 2 (5 and 6 are above max_order)
+    # orders 4, 3, 2 (5 and 6 are above max_order), at the estimated delay and, when the ARX
+    # grid's best delay differs, at that one too
+    delays = {model.info["auto"]["delay"]["nk"], model.info["auto"]["delay"]["pem_nk"]}
+    assert len(pem) == 3 * 3 * len(delays)
     assert {r["orders"]["nf"] for r in pem if r["structure"] == "oe"} == {2, 3, 4}
     assert _selected(model)["structure"] != "moesp" or model.ss.A.shape[0] == 9

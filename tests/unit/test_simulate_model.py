@@ -164,7 +164,9 @@ def _spy_arx(monkeypatch):
     "cfg",
     [
         {"structure": "armax", "na": 4, "nb": 4, "nc": 1, "nk": 1},
-        {"structure": "oe", "nb": 4, "nf": 4, "nk": 1},
+        # one start: with several (nf >= 3 tries all), the spy's last search need not be the
+        # one that won
+        {"structure": "oe", "nb": 4, "nf": 4, "nk": 1, "starts": "single"},
         {"structure": "bj", "nb": 2, "nc": 1, "nd": 2, "nf": 2, "nk": 2},
     ],
     ids=["armax", "oe", "bj"],
@@ -203,7 +205,8 @@ def test_residuals_equal_the_subspace_estimators_errors():
     # block rows pinned: SS_RESID_TOL is the remainder of this model's initial response
     cfg = IdentifyConfig(structure="n4sid", order=4, block_rows=10)
     model = fit(data, cfg).model
-    own = prediction_errors(model.ss, data.u, data.y)
+    u0, y0 = model.offset_arrays()  # the estimator saw the deviations from the data's means
+    own = prediction_errors(model.ss, data.u - u0, data.y - y0)
     e = residuals(model, data, initial_state="estimate")
     np.testing.assert_allclose(e, own, rtol=0, atol=SS_RESID_TOL * np.sqrt(np.mean(own**2)))
 

@@ -144,7 +144,9 @@ def _siso_data(n: int, noise_std: float = 0.1, seed: int = 0):
 def test_dryer_moesp_matches_slicot_order_singular_values_and_poles():
     data, settings = _dryer()
     assert settings["meth"] == "M" and settings["tol"] < 0  # MOESP, largest-gap order rule
-    model = fit_subspace(data, IdentifyConfig(structure="moesp", block_rows=settings["nobr"]))
+    model = fit_subspace(
+        data, IdentifyConfig(bootstrap=0, structure="moesp", block_rows=settings["nobr"])
+    )
     sv_ref = np.concatenate(_read_res_block(SLICOT / "IB01AD.res", "singular values"))
     a_ref = _res_matrix(SLICOT / "IB01BD.res", "state matrix A")
     assert model.structure == "ss" and model.info["method"] == "moesp"
@@ -161,7 +163,9 @@ def test_dryer_moesp_matches_slicot_order_singular_values_and_poles():
 
 def test_dryer_n4sid_order_and_poles():
     data, settings = _dryer()
-    model = fit_subspace(data, IdentifyConfig(structure="n4sid", block_rows=settings["nobr"]))
+    model = fit_subspace(
+        data, IdentifyConfig(bootstrap=0, structure="n4sid", block_rows=settings["nobr"])
+    )
     a_ref = _res_matrix(SLICOT / "IB01BD.res", "state matrix A")
     assert model.info["method"] == "n4sid" and model.info["order"] == 4
     assert _max_eig_distance(np.linalg.eigvals(model.ss.A), np.linalg.eigvals(a_ref)) < (
@@ -172,7 +176,9 @@ def test_dryer_n4sid_order_and_poles():
 @pytest.mark.parametrize("method", ["moesp", "n4sid"])
 def test_dryer_input_and_noise_response_match_slicot_model(method):
     data, settings = _dryer()
-    model = fit_subspace(data, IdentifyConfig(structure=method, block_rows=settings["nobr"]))
+    model = fit_subspace(
+        data, IdentifyConfig(bootstrap=0, structure=method, block_rows=settings["nobr"])
+    )
     res = SLICOT / "IB01BD.res"
     a, c = _res_matrix(res, "state matrix A"), _res_matrix(res, "output matrix C")
     b, d = _res_matrix(res, "input matrix B"), _res_matrix(res, "input-output matrix D")
@@ -205,7 +211,7 @@ def test_mimo_plant_poles_frf_order_and_innovations(method):
     innovation = c @ p @ c.T + r
     np.testing.assert_allclose(model.noise_variance, innovation, rtol=INNOVATION_REL_TOL)
     assert model.fit["n_params"] == 4 * (2 * 2 + 2) + 2 * 2
-    assert model.covariance is None
+    assert model.covariance.shape == (44, 44)  # the bootstrap covariance (issue 14, item 6)
     assert len(model.info["singular_values"]) == 2 * MIMO_BLOCK_ROWS
 
 
@@ -213,7 +219,7 @@ def test_mimo_two_experiments_recover_the_plant():
     u, y, (a, _, _, _) = _mimo_data()
     half = MIMO_N // 2
     records = [IOData(u[:half], y[:half], 1.0), IOData(u[half:], y[half:], 1.0)]
-    model = fit_subspace(records, IdentifyConfig(structure="n4sid"))
+    model = fit_subspace(records, IdentifyConfig(bootstrap=0, structure="n4sid"))
     assert model.info["order"] == 4 and model.info["n_records"] == 2
     assert model.info["n_hankel_columns"] == 2 * (half - 2 * MIMO_BLOCK_ROWS + 1)
     assert _max_eig_distance(np.linalg.eigvals(model.ss.A), np.linalg.eigvals(a)) < MIMO_EIG_TOL
@@ -221,7 +227,9 @@ def test_mimo_two_experiments_recover_the_plant():
 
 def test_noise_free_data_give_the_exact_poles_and_k_zero_with_a_warning():
     u, y, a = _siso_data(2000, noise_std=0.0)
-    model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="moesp", block_rows=8))
+    model = fit_subspace(
+        IOData(u, y, 1.0), IdentifyConfig(bootstrap=0, structure="moesp", block_rows=8)
+    )
     assert model.info["order"] == 4
     eig = np.linalg.eigvals(model.ss.A)
     assert _max_eig_distance(eig, np.linalg.eigvals(a)) < NOISE_FREE_EIG_TOL
@@ -234,7 +242,9 @@ def test_poorly_exciting_input_is_reported():
     u = np.sin(0.3 * np.arange(n))[:, None]  # persistently exciting of order 2 only
     y = simulate_discrete_ss(np.array([[pole]]), np.ones((1, 1)), np.ones((1, 1)), 0 * u[:1], u)[0]
     y += SINE_NOISE_STD * np.random.default_rng(0).normal(size=(n, 1))
-    model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="moesp", block_rows=10))
+    model = fit_subspace(
+        IOData(u, y, 1.0), IdentifyConfig(bootstrap=0, structure="moesp", block_rows=10)
+    )
     assert any("not persistently exciting" in w for w in model.info["warnings"])
     assert model.info["order"] == 1
     assert abs(model.ss.A[0, 0] - pole) < SINE_POLE_TOL
@@ -273,7 +283,7 @@ def test_progress_reports_hankel_columns():
     calls = []
     fit_subspace(
         IOData(u, y, 1.0),
-        IdentifyConfig(structure="moesp", block_rows=15, order=4),
+        IdentifyConfig(bootstrap=0, structure="moesp", block_rows=15, order=4),
         progress=lambda done, total: calls.append((done, total)),
     )
     assert calls and calls[-1] == (5000 - 29, 5000 - 29)
@@ -288,7 +298,7 @@ def test_memory_does_not_grow_with_n_squared():
             r_factor([(u, y)], 15)
             r_peak = tracemalloc.get_traced_memory()[1] / 1e6
             tracemalloc.reset_peak()
-            cfg = IdentifyConfig(structure="moesp", block_rows=15)
+            cfg = IdentifyConfig(bootstrap=0, structure="moesp", block_rows=15)
             model = fit_subspace(IOData(u, y, 1.0), cfg)
             fit_peak = tracemalloc.get_traced_memory()[1] / 1e6
     finally:
@@ -305,7 +315,7 @@ def test_one_million_samples_time_and_memory():
     t0 = time.perf_counter()
     try:
         with threadpool_limits(limits=1):
-            cfg = IdentifyConfig(structure="moesp", block_rows=15)
+            cfg = IdentifyConfig(bootstrap=0, structure="moesp", block_rows=15)
             model = fit_subspace(IOData(u, y, 1.0), cfg)
         peak = tracemalloc.get_traced_memory()[1] / 1e6
     finally:
@@ -322,7 +332,9 @@ def test_one_million_samples_time_and_memory():
 def test_too_few_samples_for_the_block_rows():
     u, y, _ = _siso_data(50)
     with pytest.raises(EstimationError) as err:
-        fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="moesp", block_rows=15))
+        fit_subspace(
+            IOData(u, y, 1.0), IdentifyConfig(bootstrap=0, structure="moesp", block_rows=15)
+        )
     msg = err.value.message
     assert "15 block rows" in msg and "N = 50" in msg and "21 Hankel columns" in msg
     assert "60 = 2 s (nu + ny)" in msg and "= 89" in msg
@@ -332,27 +344,34 @@ def test_too_few_samples_for_the_block_rows():
 def test_order_larger_than_the_block_rows_allow():
     u, y, _ = _siso_data(2000)
     with pytest.raises(EstimationError) as err:
-        fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="n4sid", order=12, block_rows=10))
+        fit_subspace(
+            IOData(u, y, 1.0),
+            IdentifyConfig(bootstrap=0, structure="n4sid", order=12, block_rows=10),
+        )
     assert "order 12" in err.value.message and "ny (s - 1) = 9" in err.value.message
     assert "at least 13 block rows" in err.value.hint
 
 
 def test_default_block_rows_follow_order_and_data_length():
     u, y, _ = _siso_data(2000)
-    model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="moesp", order=12))
+    model = fit_subspace(
+        IOData(u, y, 1.0), IdentifyConfig(bootstrap=0, structure="moesp", order=12)
+    )
     assert model.info["block_rows"] == 16 and model.ss.A.shape == (12, 12)  # ceil(2 ln 2000)
     u, y, _ = _siso_data(40)  # at most floor(41 / 6) = 6 block rows
-    model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="moesp"))
+    model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(bootstrap=0, structure="moesp"))
     assert model.info["block_rows"] == 6
 
 
 def test_bad_inputs():
     u, y, _ = _siso_data(500)
     with pytest.raises(ConfigError):
-        fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="arx"))
+        fit_subspace(IOData(u, y, 1.0), IdentifyConfig(bootstrap=0, structure="arx"))
     y_nan = y.copy()
     y_nan[10] = np.nan
     with pytest.raises(InputDataError):
-        fit_subspace(IOData(u, y_nan, 1.0), IdentifyConfig(structure="moesp"))
+        fit_subspace(IOData(u, y_nan, 1.0), IdentifyConfig(bootstrap=0, structure="moesp"))
     with pytest.raises(EstimationError, match="singular values are zero"):
-        fit_subspace(IOData(u, np.zeros_like(y), 1.0), IdentifyConfig(structure="moesp"))
+        fit_subspace(
+            IOData(u, np.zeros_like(y), 1.0), IdentifyConfig(bootstrap=0, structure="moesp")
+        )

@@ -68,6 +68,10 @@ RANDOM_POLE_ABS = (0.3, 0.95)
 RANDOM_SEED = 2024
 EQUAL_TOL = 1e-9  # two exact computations of the same matrix, relative
 
+#: These tests are about the poles and B, D: the covariance bootstrap (100 re-estimates by
+#: default) is switched off, it has its own tests (tests/unit/test_subspace_covariance.py).
+NO_BOOTSTRAP = 0
+
 
 def _real(rel: str) -> Path:
     path = DATA / rel
@@ -126,7 +130,9 @@ def test_real_data_n4sid_is_stable_and_agrees_with_moesp_and_nfoursid(
 ):
     train, (u_test, y_test) = _halves(rel, inputs, outputs)
     models = {
-        method: fit_subspace(train, IdentifyConfig(structure=method, order=order))
+        method: fit_subspace(
+            train, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure=method, order=order)
+        )
         for method in ("moesp", "n4sid")
     }
     n4sid, moesp = models["n4sid"], models["moesp"]
@@ -149,7 +155,7 @@ def test_dryer_default_block_rows_match_slicot_order_4_eigenvalues():
         pytest.skip("SLICOT reference results not present")
     data = IOData(raw[:, :1], raw[:, 1:2], 0.08)  # all 1000 raw samples, as SLICOT's example
     for method in ("n4sid", "moesp"):
-        model = fit_subspace(data, IdentifyConfig(structure=method))
+        model = fit_subspace(data, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure=method))
         assert model.info["block_rows"] == DRYER_DEFAULT_BLOCK_ROWS
         assert model.info["order"] == 4  # the largest-gap rule, no order given
         eig = np.linalg.eigvals(model.ss.A)
@@ -212,12 +218,14 @@ def _check_random_plants(count: int) -> None:
     rng = np.random.default_rng(RANDOM_SEED)
     for index in range(count):
         data, n = _random_case(rng, index)
-        model = fit_subspace(data, IdentifyConfig(structure="n4sid"))
+        model = fit_subspace(data, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure="n4sid"))
         assert _max_abs_pole(model.ss.A) < 1.0, (index, n, model.info["order"])
         assert not any("unstable" in w for w in model.info["warnings"])
         # at the true order (possibly above what the noise lets the data show): stable after
         # the reflection, and a warning whenever it was needed
-        true = fit_subspace(data, IdentifyConfig(structure="n4sid", order=n, stabilize=True))
+        true = fit_subspace(
+            data, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure="n4sid", order=n, stabilize=True)
+        )
         assert _max_abs_pole(true.ss.A) <= 1.0
         if true.info["stabilized"] is not None:
             assert any("reflected" in w for w in true.info["warnings"])
@@ -257,7 +265,9 @@ def test_noise_free_n4sid_recovers_b_and_d_exactly():
     b, c, d = np.array([[1.0], [0], [1], [0]]), np.array([[0.5, 0.3, 0.2, 0.4]]), np.array([[0.3]])
     u = signal.lfilter([1.0], [1, -0.9], np.random.default_rng(1).normal(size=3000))[:, None]
     y = simulate_discrete_ss(a, b, c, d, u)[0]
-    model = fit_subspace(IOData(u, y, 1.0), IdentifyConfig(structure="n4sid", order=4))
+    model = fit_subspace(
+        IOData(u, y, 1.0), IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure="n4sid", order=4)
+    )
     ss = model.ss
     # the same transfer function: Markov parameters D, CB, CAB, ...
     for k in range(8):
@@ -292,11 +302,13 @@ def _unstable_case() -> IOData:
 
 def test_unstable_estimate_carries_a_warning_and_stabilize_reflects_its_poles():
     train = _unstable_case()
-    plain = fit_subspace(train, IdentifyConfig(structure="n4sid"))
+    plain = fit_subspace(train, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure="n4sid"))
     assert plain.info["max_abs_pole"] > 1.0 and plain.info["stabilized"] is None
     assert any("N4SID model is unstable" in w for w in plain.info["warnings"])
     for method in ("n4sid", "moesp"):
-        fixed = fit_subspace(train, IdentifyConfig(structure=method, stabilize=True))
+        fixed = fit_subspace(
+            train, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure=method, stabilize=True)
+        )
         assert _max_abs_pole(fixed.ss.A) <= 1.0
         stab = fixed.info["stabilized"]
         assert stab["max_abs_pole_before"] == pytest.approx(plain.info["max_abs_pole"])
@@ -307,8 +319,10 @@ def test_unstable_estimate_carries_a_warning_and_stabilize_reflects_its_poles():
 
 def test_stable_estimate_is_left_alone_by_stabilize():
     train, _ = _halves("daisy_dryer/dryer.dat", [0], [1])
-    plain = fit_subspace(train, IdentifyConfig(structure="n4sid", order=4))
-    same = fit_subspace(train, IdentifyConfig(structure="n4sid", order=4, stabilize=True))
+    plain = fit_subspace(train, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure="n4sid", order=4))
+    same = fit_subspace(
+        train, IdentifyConfig(bootstrap=NO_BOOTSTRAP, structure="n4sid", order=4, stabilize=True)
+    )
     assert same.info["stabilized"] is None
     np.testing.assert_array_equal(same.ss.A, plain.ss.A)
     np.testing.assert_array_equal(same.ss.B, plain.ss.B)
@@ -322,7 +336,7 @@ def test_cli_stabilize_flag_and_the_warning_in_the_artifact(tmp_path, capsys):
     train = _unstable_case()
     path = tmp_path / "cd.h5"
     write_dataset(path, train, make_envelope("dataset"))
-    base = ["identify", str(path), "--structure", "n4sid"]
+    base = ["identify", str(path), "--structure", "n4sid", "--set", "identify.bootstrap=0"]
     assert run([*base, "-o", str(tmp_path / "plain.json")]) == 0
     err = capsys.readouterr().err
     assert "N4SID model is unstable" in err

@@ -24,7 +24,7 @@ from sysdiag.errors import ConfigError, InputDataError, SysdiagError
 
 np = lazy_loader.load("numpy")  # loaded on first use: config-only commands never need it
 
-FORMATS = ("csv", "hdf5", "mat", "tdms", "lvm", "npy")
+FORMATS = ("csv", "hdf5", "mat", "tdms", "lvm", "npy", "uff")
 SUFFIXES = {
     ".csv": "csv",
     ".txt": "csv",
@@ -35,6 +35,8 @@ SUFFIXES = {
     ".tdms": "tdms",
     ".lvm": "lvm",
     ".npy": "npy",
+    ".uff": "uff",
+    ".unv": "uff",
 }
 
 
@@ -68,7 +70,7 @@ class ImportConfig(StrictModel):
     """
 
     path: str
-    format: Literal["auto", "csv", "hdf5", "mat", "tdms", "lvm", "npy"] = "auto"
+    format: Literal["auto", "csv", "hdf5", "mat", "tdms", "lvm", "npy", "uff"] = "auto"
     time: str | int | None = None
     ts: float | None = Field(default=None, gt=0, allow_inf_nan=False)
     header: bool | None = None
@@ -273,7 +275,7 @@ def detect_format(path: str, fmt: str = "auto") -> str:
     if suffix not in SUFFIXES:
         raise InputDataError(
             f"{path}: unknown file type '{suffix}' (known: {', '.join(SUFFIXES)})",
-            hint="set the format: csv, hdf5, mat, tdms, lvm or npy",
+            hint="set the format: csv, hdf5, mat, tdms, lvm, npy or uff",
         )
     return SUFFIXES[suffix]
 
@@ -381,6 +383,10 @@ def _reader(fmt: str):
         from sysdiag.acquire.formats.npy import open_npy
 
         return open_npy
+    if fmt == "uff":
+        from sysdiag.acquire.formats.uff import open_uff
+
+        return open_uff
     from sysdiag.acquire.formats.tdms import open_tdms
 
     return open_tdms

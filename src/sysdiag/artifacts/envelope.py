@@ -11,7 +11,7 @@ from sysdiag import __version__
 from sysdiag.errors import InputDataError
 
 SCHEMA_VERSION = 1
-KINDS = ("dataset", "model", "frf", "params", "validation", "diagnosis", "shaping", "pid")
+KINDS = ("dataset", "model", "frf", "params", "validation", "diagnosis", "shaping", "pid", "fleet")
 
 
 def sha256_file(path: str | os.PathLike, block: int = 1 << 20) -> str:

@@ -121,6 +121,7 @@ OPTIONAL_FIELDS = {
     "covariance": ((list, type(None)), "a matrix (list of rows) or null"),
     "polynomial": (list, "a list of blocks, one per output"),
     "state_space": (dict, "an object with A, B, C, D"),
+    "offsets": ((dict, type(None)), "an object with the levels u and y, or null"),
 }
 #: A covariance must be symmetric to this relative tolerance (it is written rounded).
 COVARIANCE_SYMMETRY_RTOL = 1e-9
@@ -154,6 +155,33 @@ def _check_fields(payload: dict, path) -> None:
         isinstance(v, int | float) and not isinstance(v, bool) for v in values
     ):
         raise InputDataError(f"{path}: field 'parameters.values' must be a list of numbers")
+    _check_offsets(payload, path)
+
+
+def _check_offsets(payload: dict, path) -> None:
+    """``offsets`` (optional; absent in older artifacts, which read as zero offsets): one finite
+    level per input under ``u`` and one per output under ``y``."""
+    import math
+
+    offsets = payload.get("offsets")
+    if offsets is None:
+        return
+    for key, channels in (("u", "inputs"), ("y", "outputs")):
+        levels = offsets.get(key)
+        n = len(payload[channels])
+        if (
+            not isinstance(levels, list)
+            or len(levels) != n
+            or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in levels
+            )
+        ):
+            raise InputDataError(
+                f"{path}: field 'offsets.{key}' must be a list of {n} finite number(s), one per "
+                f"{channels[:-1]}",
+                hint=REWRITE_HINT,
+            )
 
 
 def _check_blocks(model: Model, path) -> None:
@@ -247,6 +275,9 @@ def export_mat(path: str | os.PathLike, model: Model, envelope: dict | None = No
       per output and input, or ``nx``);
     * ``InputName``, ``InputUnit``, ``OutputName``, ``OutputUnit`` (column cells);
     * ``ParameterNames``, ``ParameterValues``, ``ParameterStd``, ``Covariance``;
+    * ``InputOffset`` (``nu x 1``), ``OutputOffset`` (``ny x 1``): the operating point the
+      model is about (``y - OutputOffset = G (u - InputOffset)``; the names of MATLAB's
+      ``compareOptions``), zeros when the model records none;
     * :data:`MAT_MODEL_VAR`: the model artifact's JSON with `envelope`
       (:func:`read_model_mat` rebuilds the model from it).
 
@@ -354,6 +385,8 @@ def _mat_content(model: Model) -> dict:
         "ParameterValues": theta.reshape(-1, 1),
         "ParameterStd": np.zeros((0, 1)) if std is None else std.reshape(-1, 1),
         "Covariance": np.zeros((0, 0)) if model.covariance is None else model.covariance,
+        "InputOffset": model.offset_arrays()[0].reshape(-1, 1),
+        "OutputOffset": model.offset_arrays()[1].reshape(-1, 1),
     }
 
 

@@ -28,7 +28,7 @@ def _plot_formats() -> tuple[str, ...]:
 
 
 @click.command("bode")
-@click.argument("model", type=click.Path(dir_okay=False))
+@click.argument("model", required=False, type=click.Path(dir_okay=False))
 @file_option(
     "--data",
     "data_paths",
@@ -59,6 +59,18 @@ def _plot_formats() -> tuple[str, ...]:
 )
 @click.option("--band", "band_alias", type=schema_choice("bode.band"), hidden=True)
 @click.option("--method", type=schema_choice("bode.method"), help="Estimate from --data.")
+@click.option(
+    "--form",
+    type=click.Choice(["receptance", "mobility", "accelerance"]),
+    help="FRF form of the files and plots (a force-to-motion response): by (j w)^k.",
+)
+@click.option(
+    "--exp-window",
+    type=float,
+    help="impact: exponential window's value at the record end (bode.impact.exp_end).",
+)
+@click.option("--trigger", type=float, help="impact: trigger level, fraction of the peak force.")
+@click.option("--pretrigger", type=int, help="impact: samples kept before each trigger.")
 @click.option(
     "--nperseg",
     type=int,
@@ -94,6 +106,10 @@ def bode(
     band,
     band_alias,
     method,
+    form,
+    exp_window,
+    trigger,
+    pretrigger,
     nperseg,
     overlap,
     window,
@@ -152,6 +168,21 @@ def bode(
           'acquire.excitation={type: multisine, f_min: 0.2, f_max: 100, period: 5, periods: 4}'
     $ sysdiag bode runs/nozzle/model.json --data runs/nozzle/multisine.h5 --method periodic \\
           --period 2500 -o runs/nozzle/frf_periodic.csv
+    The model's accelerance as mobility, written as UFF58 (dataset 58, binary):
+    $ sysdiag bode runs/nozzle/model.json -o runs/nozzle/frf_mobility.uff --form mobility
+
+    \b
+    Impact-hammer test (--method impact, no MODEL needed): the dataset's input is the hammer
+    force, its outputs the responses. Hits are cut where the force rises through --trigger
+    (0.1 of the peak) with --pretrigger samples before it; a second pulse within
+    bode.impact.min_spacing_s (a double hit), a clipped channel or a cut-off record rejects
+    the hit (a warning). Each hit gets a force window and, with --exp-window, an exponential
+    window whose added damping extract-params removes; the hits average into H1 (or
+    bode.impact_estimator h2) with coherence. .uff also holds the auto spectra.
+    $ sysdiag acquire --from examples/hammer.uff --input force_N --output accel_m_s2 \\
+          -o runs/hammer/hits.h5
+    $ sysdiag bode --data runs/hammer/hits.h5 --method impact --exp-window 0.5 \\
+          -o runs/hammer/frf.uff
     """
     from sysdiag.config.loader import load_config
     from sysdiag.pipeline.bode import run_bode
@@ -171,9 +202,28 @@ def bode(
             "bode.period_samples": period,
             "bode.coherence_threshold": coherence_threshold,
             "bode.scale": None if linear is None else ("linear" if linear else "log"),
+            "bode.impact.exp_end": exp_window,
+            "bode.impact.trigger": trigger,
+            "bode.impact.pretrigger": pretrigger,
         }
     )
     cfg = load_config(config_path, [*overrides, *flags])
+    if model is None:
+        from sysdiag.errors import UsageError
+
+        if cfg.bode.method != "impact":
+            raise UsageError(
+                "bode needs a MODEL, except with --method impact",
+                hint="give the model artifact, or --method impact --data HITS",
+            )
+        from sysdiag.pipeline.impact import run_impact
+
+        result = run_impact(cfg, list(data_paths), out_path, form=form)
+        if plot_dir is not None:
+            result["warnings"].append("--plot: the impact method without a model draws no plot")
+        out.warn_all(result["warnings"])
+        out.result(result["summary"], lambda: impact_tables(result["summary"]))
+        return
     result = run_bode(
         cfg,
         model,
@@ -182,6 +232,7 @@ def bode(
         plot_dir=plot_dir,
         plot_format=plot_format,
         require_coherence=require_coherence,
+        form=form,
     )
     out.warn_all(result["warnings"])
     out.result(result["summary"], lambda: summary_tables(result["summary"]))
@@ -268,3 +319,28 @@ def _setting(d: dict) -> str | None:
 
 def _band(part: dict | None) -> str:
     return "-" if part is None else _band_text(part["band_method"], part["confidence"])
+
+
+def impact_tables(summary: dict) -> list:
+    """The rich table of an impact-hammer ``bode`` summary: the hits and the estimate."""
+    from rich.table import Table
+
+    table = Table(
+        title=f"impact test {summary['data']}: {summary['hits_used']} of "
+        f"{len(summary['hits'])} hits used ({summary['estimator']}, {summary['form'] or '-'})",
+        title_justify="left",
+        caption=f"written: {summary['files']['frf']}",
+        caption_justify="left",
+    )
+    for col in ("hit", "time", "peak force", "used"):
+        table.add_column(col)
+    for k, h in enumerate(summary["hits"], 1):
+        used = "yes" if h["accepted"] else f"no: {h['note']}"
+        table.add_row(str(k), f"{number(h['trigger_s'])} s", number(h["peak_force"]), used)
+    bands = "; ".join(f"{o}: {_bands_text(b)}" for o, b in summary["coherent_bands"].items())
+    tau = summary["exp_window_tau_s"]
+    table.add_row("record", f"{summary['record_samples']} samples", "", "")
+    table.add_row("resolution", f"{number(summary['resolution_hz'])} Hz", "", "")
+    table.add_row("exp. window", "none" if tau is None else f"tau {number(tau)} s", "", "")
+    table.add_row(f"coherent (> {summary['coherence_threshold']:g})", bands, "", "")
+    return [table]

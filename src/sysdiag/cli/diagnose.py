@@ -12,6 +12,7 @@ from sysdiag.cli.options import (
     out_option,
     output_options,
     plot_option,
+    schema_choice,
 )
 from sysdiag.cli.views.format import number
 
@@ -38,6 +39,12 @@ from sysdiag.cli.views.format import number
     type=float,
     help="Overall false-alarm rate of each dataset's verdict (diagnose.false_alarm_rate).",
 )
+@click.option(
+    "--offsets",
+    type=schema_choice("diagnose.offsets"),
+    help="Levels of the datasets (diagnose.offsets): against the baseline's own means (model, "
+    "default: a sensor bias shows), each dataset's own means removed (record), or none.",
+)
 @output_options
 def diagnose(
     data,
@@ -49,6 +56,7 @@ def diagnose(
     calibrate,
     online,
     false_alarm_rate,
+    offsets,
     out: Output,
 ):
     """Detect, isolate and size faults against a healthy baseline, at a known false-alarm rate.
@@ -80,7 +88,11 @@ def diagnose(
     from sysdiag.pipeline.diagnose import run_diagnose
 
     flags = flag_overrides(
-        {"diagnose.online.enabled": online, "diagnose.false_alarm_rate": false_alarm_rate}
+        {
+            "diagnose.online.enabled": online,
+            "diagnose.false_alarm_rate": false_alarm_rate,
+            "diagnose.offsets": offsets,
+        }
     )
     cfg = load_config(config_path, [*overrides, *flags])
     with out.progress("diagnose", len(data)) as bar:

@@ -41,7 +41,10 @@ SDOF_ROWS = ("m", "k", "c", "fn_hz", "zeta")
 @click.option("--fmin", type=float, help="Lowest frequency of a frf used, in Hz.")
 @click.option("--fmax", type=float, help="Highest frequency of a frf used, in Hz.")
 @click.option("--band", "band_alias", nargs=2, type=float, hidden=True)
-@plot_option("PNGs of the pole-zero map (model), stabilization chart (lscf)")
+@plot_option(
+    "PNGs of the pole-zero map (model), stabilization chart (lscf), AutoMAC (lscf of "
+    "several channel pairs)"
+)
 @output_options
 def extract_params(
     source,
@@ -61,10 +64,11 @@ def extract_params(
 
     The input's kind decides the templates: a model (.json) gives sdof (m, k, c, fn, zeta by
     the exact pole/gain map and by the paper's FRF reading, side by side) or modal (modes,
-    time constants, zeros, delay); a frf (.csv from bode) gives lscf (stabilization chart) or
-    sdof by reading the measured curve; a dataset gives rigid_stage or linear (the equation in
-    extract_params.equation). When the config holds the simulated plant, the table shows the
-    truth and the error of each estimate.
+    time constants, zeros, delay); a frf (.csv or .uff from bode, a UFF58 .uff from another
+    tool; receptance, mobility or accelerance) gives lscf (stabilization chart, AutoMAC for
+    several pairs) or sdof by reading the measured curve; a dataset gives rigid_stage or
+    linear (the equation in extract_params.equation). When the config holds the simulated
+    plant, the table shows the truth and the error of each estimate.
 
     The FRF reading removes what biases a read-off value: the zero-order hold's half-sample
     lag (a model is read on its continuous equivalent), the grid of a measured frf's lines
@@ -78,6 +82,9 @@ def extract_params(
     Modes, time constants and zeros of the twin rotor, with its pole-zero map:
     $ sysdiag extract-params runs/trms/model.json -c configs/trms.yaml --template modal \\
           -o runs/trms/modal.json --plot runs/trms/plots
+    Modes of an impact test's UFF58 FRF (the exponential window's damping removed):
+    $ sysdiag extract-params runs/hammer/frf.uff --template lscf --fmin 10 --fmax 300 \\
+          -o runs/hammer/modes.json
     LSCF stabilization chart of a measured FRF between 2 and 40 Hz:
     $ sysdiag extract-params runs/nozzle/frf_data.csv --template lscf --fmin 2 --fmax 40 \\
           -o runs/nozzle/lscf.json --plot runs/nozzle/plots
@@ -159,10 +166,23 @@ def params_tables(payload: dict) -> list:
         tables.append(_generic_table(payload))
     if "modal" in payload:
         tables.extend(_modal_tables(payload))
+    if "mac" in payload:
+        tables.append(_mac_table(payload["mac"]))
     checks = [*payload.get("checks", []), *payload.get("frf_reading", {}).get("checks", [])]
     if checks:
         tables.append(_checks_table(sorted(set(checks), key=checks.index)))
     return tables
+
+
+def _mac_table(mac: dict):
+    """The MAC (AutoMAC) matrix, two decimals per cell."""
+    table = _table(mac.get("title", "MAC"))
+    table.add_column("")
+    for col in mac["columns"]:
+        table.add_column(col, justify="right")
+    for row, values in zip(mac["rows"], mac["values"], strict=True):
+        table.add_row(row, *(f"{v:.2f}" for v in values))
+    return table
 
 
 def _title(payload: dict) -> str:

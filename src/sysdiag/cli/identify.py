@@ -75,6 +75,50 @@ def _orders(flag: str, value: str | None):
 @click.option("--nk", help="Input delay in samples (integer, comma list per input, or LOW:HIGH).")
 @click.option("--order", type=int, help="State dimension of a subspace model.")
 @click.option(
+    "--np",
+    "n_poles",
+    type=int,
+    help="Continuous transfer function (--structure tf): number of poles (identify.np).",
+)
+@click.option(
+    "--nz",
+    "n_zeros",
+    type=int,
+    help="Continuous transfer function: number of zeros (identify.nz, default 0).",
+)
+@click.option(
+    "--delay",
+    "tf_delay",
+    is_flag=True,
+    help="Continuous transfer function: estimate "
+    "the input delay in seconds (identify.delay; zero-order hold).",
+)
+@click.option(
+    "--hold",
+    type=click.Choice(["zoh", "foh"]),
+    help="Continuous models: the input "
+    "between samples, held (zoh) or interpolated (foh) (identify.hold).",
+)
+@click.option(
+    "--fmin",
+    "frf_fmin",
+    type=float,
+    help="Fitting an FRF: lowest frequency used, Hz (identify.frf.fmin).",
+)
+@click.option(
+    "--fmax",
+    "frf_fmax",
+    type=float,
+    help="Fitting an FRF: highest frequency used, Hz (identify.frf.fmax).",
+)
+@click.option(
+    "--weighting",
+    "frf_weighting",
+    type=click.Choice(["auto", "variance", "uniform", "relative"]),
+    help="Fitting an FRF: weights of the nonlinear step (identify.frf.weighting; "
+    "auto: the FRF's variance when known).",
+)
+@click.option(
     "--forgetting",
     type=float,
     help="Forgetting factor of recursive estimation, 0 < lambda <= 1 (identify.forgetting).",
@@ -137,6 +181,13 @@ def identify(
     nf,
     nk,
     order,
+    n_poles,
+    n_zeros,
+    tf_delay,
+    hold,
+    frf_fmin,
+    frf_fmax,
+    frf_weighting,
     forgetting,
     stabilize,
     grid,
@@ -203,6 +254,13 @@ def identify(
             **{f"identify.{key}": _orders(key, value) for key, value in orders.items()},
             **{f"identify.grid.{key}": bounds for key, bounds in ranges.items()},
             "identify.order": order,
+            "identify.np": n_poles,
+            "identify.nz": n_zeros,
+            "identify.delay": tf_delay,
+            "identify.hold": hold,
+            "identify.frf.fmin": frf_fmin,
+            "identify.frf.fmax": frf_fmax,
+            "identify.frf.weighting": frf_weighting,
             "identify.forgetting": forgetting,
             "identify.stabilize": stabilize,
             "identify.allow_unconverged": allow_unconverged,

@@ -32,8 +32,10 @@ COMMANDS = {
     "extract-params": ("sysdiag.cli.extract_params", "extract_params"),
     "validate": ("sysdiag.cli.validate", "validate"),
     "diagnose": ("sysdiag.cli.diagnose", "diagnose"),
+    "fleet": ("sysdiag.cli.fleet", "fleet"),
     "shape": ("sysdiag.cli.shape", "shape"),
     "pid": ("sysdiag.cli.pid", "pid"),
+    "report": ("sysdiag.cli.report", "report"),
 }
 
 

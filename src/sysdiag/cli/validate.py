@@ -16,6 +16,10 @@ from sysdiag.cli.options import (
 )
 from sysdiag.cli.views.format import number
 
+#: Column tags of the simulation figures, by ``validate.initial_state``.
+INITIAL_STATE_SHORT = {"estimate": "(x0 fitted)", "zero": "(x0 = 0)", "discard": "(x0 = 0, cut)"}
+BENCHMARK_SHORT = "(benchmark)"
+
 
 @click.command("validate")
 @click.argument("model_path", metavar="MODEL", type=click.Path(dir_okay=False))
@@ -39,7 +43,14 @@ from sysdiag.cli.views.format import number
 @click.option(
     "--initial-state",
     type=schema_choice("validate.initial_state"),
-    help="Initial state of simulation and prediction (validate.initial_state).",
+    help="Initial state of simulation and prediction (validate.initial_state); the free-run "
+    "RMS from a zero initial state with the transient discarded is reported beside it.",
+)
+@click.option(
+    "--offsets",
+    type=schema_choice("validate.offsets"),
+    help="Levels of the datasets (validate.offsets): the model's own means (model, default), "
+    "each dataset's own means removed (record), or none.",
 )
 @output_options
 def validate(
@@ -54,6 +65,7 @@ def validate(
     horizon,
     min_fit,
     initial_state,
+    offsets,
     out: Output,
 ):
     """Validate a model: residual tests, cross-validation fit, PSD, coherence, model checks.
@@ -66,6 +78,11 @@ def validate(
     given, else the one the model recorded; both null: fit only reported). The artifact holds
     each test's statistic, threshold and pass/fail, per dataset too, the fit rule and the
     verdict. Exit 0 when the verdict passes, 1 when it fails (after writing the artifact).
+
+    The simulation is judged against the model's own offsets (the estimation data's means,
+    --offsets model). Its fit and RMS use --initial-state (default: estimated from the output);
+    the RMS from a zero initial state after the model's transient (the benchmark protocol) is
+    listed beside it, labelled.
 
     \b
     Twin rotor: ARMAX model, estimation record recognised among the data:
@@ -86,6 +103,7 @@ def validate(
             "validate.horizon": horizon,
             "validate.min_fit_percent": min_fit,
             "validate.initial_state": initial_state,
+            "validate.offsets": offsets,
         }
     )
     cfg = load_config(config_path, [*overrides, *flags])
@@ -122,8 +140,17 @@ def _tables(report, path: str):
             name, number(t.statistic), number(t.threshold), result, "yes" if t.required else ""
         )
     k = report.tests["fit"].details.get("horizon", 1)
-    fits = Table(title="fit per dataset", title_justify="left")
-    for col in ("dataset", "role", "sim fit %", f"{k}-step fit %", "RMS sim"):
+    first = report.datasets[0].fit if report.datasets else {}
+    short = INITIAL_STATE_SHORT.get(first.get("initial_state"), "")
+    fits = Table(
+        title="fit per dataset",
+        title_justify="left",
+        caption=f"{short}: {first.get('simulation_label', '')}; "
+        f"{BENCHMARK_SHORT}: zero initial state, the model's transient discarded",
+    )
+    cols = ("dataset", "role", f"sim fit % {short}", f"{k}-step fit %", f"RMS sim {short}",
+            f"RMS sim {BENCHMARK_SHORT}")  # fmt: skip
+    for col in cols:
         fits.add_column(col, justify="left" if col in ("dataset", "role") else "right")
     resid = Table(
         title="residuals per dataset",
@@ -140,6 +167,8 @@ def _tables(report, path: str):
             number(r.fit["simulation_percent"], ".1f"),
             number(r.fit["prediction_percent"], ".1f"),
             number(r.fit["rms_simulation"], ".3g") + (f" {units[0]}" if len(units) == 1 else ""),
+            number(r.fit["benchmark"]["rms_simulation"], ".3g")
+            + (f" {units[0]}" if len(units) == 1 else ""),
         )
         white = list(r.whiteness.values())
         indep = list(r.independence.values())

@@ -75,4 +75,9 @@ class DiagnoseConfig(StrictModel):
     """When the baseline's structure identified again on the whole record leaves non-white
     residuals (dynamics its orders cannot describe), probe for a new mode: a refit with two more
     poles (not for a change inside the record)."""
+    offsets: Literal["model", "record", "none"] = "model"
+    """Levels of the records: ``model`` compares them with the baseline's offsets (the
+    estimation data's means), so that a sensor bias shows; ``record`` removes each record's own
+    means (a bias then goes unseen); ``none`` removes nothing (see
+    :mod:`sysdiag.identify.preprocess`)."""
     online: OnlineConfig = OnlineConfig()

@@ -73,11 +73,12 @@ from sysdiag.diagnosis.residuals import (
     trend_fit,
     variance_test,
     whiteness_test,
+    with_level_uncertainty,
 )
 from sysdiag.diagnosis.types import DatasetDiagnosis, DetectorResult, Diagnosis, Fault
 from sysdiag.errors import EstimationError
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.preprocess import preprocess
+from sysdiag.identify.preprocess import deviations, prepare_record
 from sysdiag.model.types import Model
 from sysdiag.stats.multiple import alpha_split
 
@@ -146,7 +147,8 @@ def diagnose_dataset(
         Healthy polynomial model with covariance (calibration in
         ``info["diagnosis_calibration"]`` when calibrated).
     data : IOData
-        The record (raw: the baseline's preprocessing is applied here).
+        The record (raw: the baseline's preprocessing is applied here, and its levels compared
+        with the baseline's offsets unless ``cfg.offsets`` says otherwise).
     cfg : DiagnoseConfig
         Detectors and rates.
     icfg : IdentifyConfig
@@ -159,7 +161,12 @@ def diagnose_dataset(
     DatasetDiagnosis
     """
     calibration = baseline.info.get("diagnosis_calibration")
-    data, _ = preprocess(data, icfg.preprocess)
+    # Everything below filters the data itself: work in the baseline's deviation coordinates,
+    # so that a level shift against the baseline's offsets (a sensor bias) stays in the data.
+    view, data, levels = prepare_record(baseline, data, icfg.preprocess, cfg.offsets)
+    estimated = icfg.preprocess.remove_mean or icfg.preprocess.detrend
+    levels["samples"] = n_samples(baseline) if levels["mode"] == "model" and estimated else None
+    baseline, data, levels["removed"] = deviations(view, data)
     quantity = sdof_applicable(baseline, cfg.template)
     names = _voting(cfg, quantity)
     var_votes = _variance_votes(cfg, calibration)
@@ -176,7 +183,7 @@ def diagnose_dataset(
     phys0 = physical(baseline, quantity) if quantity else None
     for name in names:
         if name == "mean":
-            results[name] = mean_test(res0, alpha, jacs, baseline.covariance)
+            results[name] = mean_test(res0, alpha, jacs, baseline.covariance, levels["samples"])
         elif name == "whiteness":
             results[name] = whiteness_test(res_w, cfg.whiteness_lags, alpha)
         elif name == "variance":
@@ -192,7 +199,7 @@ def diagnose_dataset(
             results[name], series[name] = online_test(baseline, data, cfg, alpha, quantity, phys0)
     d = baseline.parameter_vector().size
     info: dict = {"template": "sdof" if quantity else None, "baseline_error_share": share,
-                  "residuals_projected": res_w is not res0}  # fmt: skip
+                  "residuals_projected": res_w is not res0, "offsets": levels}  # fmt: skip
     m1 = None
     if "parameters" in names or "physical" in names:
         m1, corrected = _refit(baseline, data, icfg, results.get("mean"))
@@ -273,6 +280,7 @@ def _isolate(baseline, data, k0, m1, results, cfg, quantity, phys0, info, icfg) 
         rms = np.sqrt(np.mean(prediction_errors(baseline, data).y_sim ** 2, axis=0))
         unit = baseline.outputs[0].unit if baseline.outputs else ""
         trend = trend_fit(res1.e[after], res1.time[after])
+        trend = with_level_uncertainty(trend, (info.get("offsets") or {}).get("samples"))
         faults += bias_faults(trend, rms, results["mean"], cfg.isolation_alpha, unit, since)
     param = next((results[n] for n in ("physical", "parameters") if n in alarmed), None)
     if param is not None:

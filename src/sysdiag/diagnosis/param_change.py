@@ -28,7 +28,7 @@ from scipy import stats
 from sysdiag.data import IOData, check_channels, format_ts_pair, same_ts
 from sysdiag.diagnosis.types import DetectorResult
 from sysdiag.errors import InputDataError
-from sysdiag.identify.config import IdentifyConfig, PreprocessConfig
+from sysdiag.identify.config import IdentifyConfig
 from sysdiag.model.delta import STD_STEP, model_with_parameters, numerical_jacobian
 from sysdiag.model.poles import pole_modes
 from sysdiag.model.types import Model
@@ -130,9 +130,10 @@ def refit_config(model: Model, envelope: dict | None = None) -> IdentifyConfig:
 
 def refit(data: IOData, icfg: IdentifyConfig) -> Model:
     """Identify ``icfg``'s structure on already preprocessed data."""
+    from sysdiag.identify.preprocess import NO_PREPROCESSING
     from sysdiag.identify.registry import fit
 
-    return fit(data, icfg.model_copy(update={"preprocess": PreprocessConfig()})).model
+    return fit(data, icfg.model_copy(update={"preprocess": NO_PREPROCESSING})).model
 
 
 def n_samples(model: Model) -> int:

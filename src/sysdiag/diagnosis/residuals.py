@@ -124,16 +124,39 @@ def trend_fit(e: np.ndarray, time: np.ndarray) -> dict:
         }
 
 
-def mean_test(res: Residuals, alpha: float, jacs=None, cov0=None) -> DetectorResult:
+def with_level_uncertainty(fit: dict, level_samples: int | None) -> dict:
+    """A :func:`trend_fit` result whose mean also carries the error of the baseline's levels.
+
+    A baseline whose offsets are the means of its ``N0`` estimation samples has in effect an
+    estimated intercept; its error shows in the residual mean of every other record with the
+    variance ``sigma^2 / N0`` (whatever the noise model: the intercept's error in the output is
+    the mean of ``H e``, seen through ``1 / H`` in the residuals). Ignoring it would double the
+    mean test's false alarms when ``N0`` is about the record's length. ``level_samples`` None
+    (levels not estimated, or removed from the record itself): ``fit`` unchanged.
+    """
+    if not level_samples:
+        return fit
+    out = dict(fit)
+    out["mean_std"] = np.sqrt(fit["mean_std"] ** 2 + fit["s2"] / float(level_samples))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["t_mean"] = fit["mean"] / out["mean_std"]
+    return out
+
+
+def mean_test(
+    res: Residuals, alpha: float, jacs=None, cov0=None, level_samples: int | None = None
+) -> DetectorResult:
     """Residual mean and trend: ``t_mean^2 + t_slope^2`` against ``2 F(2, n - 2)``.
 
     With the error Jacobians ``jacs`` and the baseline's covariance ``cov0`` the baseline's own
     error ``J beta`` is part of the residual's null: its mean and slope add
     ``a P0 a^T`` (``a`` the column means of ``J``, resp. their regression on time) to the
     covariance of the pair, and the statistic is the quadratic form in that 2 x 2 covariance.
+    ``level_samples`` (the baseline's estimation samples when its offsets are their means)
+    adds the error of those levels (:func:`with_level_uncertainty`).
     """
     n, ny = res.e.shape
-    fit = trend_fit(res.e, res.time)
+    fit = with_level_uncertainty(trend_fit(res.e, res.time), level_samples)
     stat = fit["t_mean"] ** 2 + fit["t_slope"] ** 2
     if jacs is not None and cov0 is not None:
         tau = res.time - res.time.mean()

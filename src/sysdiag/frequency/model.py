@@ -7,7 +7,9 @@ The response is evaluated directly from the model: for a polynomial block (see
 
 and for a state-space model ``G(z) = C (z I - A)^-1 B + D``.
 
-Bands (polynomial models with a parameter covariance ``P``):
+Bands (models with a parameter covariance ``P``: polynomial models, and state-space models
+whose covariance is that of :func:`~sysdiag.model.ss_parameters.ss_parameter_vector`, e.g. from
+the subspace estimators' residual bootstrap):
 
 ``"delta"``
     The exact first derivatives of ``G_ij`` with respect to the block's parameters,
@@ -16,7 +18,9 @@ Bands (polynomial models with a parameter covariance ``P``):
     Jacobian ``J``; the 2 x 2 covariance of ``(Re G, Im G)`` is ``[Re J; Im J] P [Re J; Im J]^T``
     and the standard deviations of ``|G|`` and of the phase follow from the gradients
     ``(Re G, Im G) / |G|`` and ``(-Im G, Re G) / |G|^2``. The band is the linearised one of
-    :func:`sysdiag.frequency.response.linear_band`.
+    :func:`sysdiag.frequency.response.linear_band`. For a state space ``G = C R B + D`` with
+    ``R = (z I - A)^-1``: ``dG_pq/dA_ik = (C R)_pi (R B)_kq``, ``dG_pq/dB_iq = (C R)_pi``,
+    ``dG_pq/dC_pk = (R B)_kq``, ``dG_pq/dD_pq = 1`` (``K`` does not enter ``G``).
 ``"montecarlo"``
     ``n_mc`` parameter vectors drawn from ``N(theta, P)`` (seeded), the response of each, and the
     percentiles ``(1 -/+ confidence) / 2`` of ``|G|`` and of the phase deviation from the
@@ -38,6 +42,8 @@ from sysdiag.frequency.response import (
     unwrap_phase,
     z_value,
 )
+from sysdiag.model.ss_parameters import ss_parameter_count, ss_parameter_vector, ss_split
+from sysdiag.model.statespace import state_space_response
 from sysdiag.model.types import Model, PolyBlock
 
 BANDS = ("auto", "delta", "montecarlo", None)
@@ -88,7 +94,7 @@ def model_frequency_response(
         Frequencies outside ``[0, Nyquist]``, an unknown band, too few draws, a confidence
         outside (0, 1).
     EstimationError
-        A band asked of a model without a parameter covariance (state-space models have none).
+        A band asked of a model without a parameter covariance.
     InputDataError
         A covariance whose shape does not match the parameter vector, or not finite.
     """
@@ -104,7 +110,29 @@ def model_frequency_response(
         kind = "a state-space model" if model.ss is not None else "this model"
         raise EstimationError(
             f"cannot compute a {band} band: {kind} has no parameter covariance",
-            hint="plot without a band, or identify a polynomial model (its covariance is kept)",
+            hint="plot without a band, or identify the model with its covariance "
+            "(subspace models: identify.bootstrap > 0)",
+        )
+    if model.continuous is not None and band != "montecarlo":
+        # a continuous-time model (identify --structure tf/greybox): exactly G(j w)
+        from sysdiag.model.continuous import continuous_response_with_band
+
+        response, std_mag, std_phase = continuous_response_with_band(model, freq, band, 0.0)
+        kwargs = {}
+        if band == "delta":
+            band_ = linear_band(response, std_mag, std_phase, z_value(confidence))
+            kwargs = band_.as_kwargs()
+        return FrequencyResponse(
+            freq_hz=freq,
+            response=response,
+            method="model",
+            inputs=_names(model.inputs, model.n_inputs, "u"),
+            outputs=_names(model.outputs, model.n_outputs, "y"),
+            confidence=None if band is None else float(confidence),
+            band_method=band,
+            ts=float(model.ts),
+            info={"structure": model.structure, "continuous": True},
+            **kwargs,
         )
     if model.poly is not None:
         response = np.stack(
@@ -115,7 +143,10 @@ def model_frequency_response(
     info: dict = {"structure": model.structure}
     kwargs: dict = {}
     if band == "delta":
-        std_mag, std_phase = _delta_std(model.poly, cov, zinv, response)
+        if model.poly is not None:
+            std_mag, std_phase = _delta_std(model.poly, cov, zinv, response)
+        else:
+            std_mag, std_phase = _ss_delta_std(model.ss, cov, 1.0 / zinv, response)
         kwargs = linear_band(response, std_mag, std_phase, z_value(confidence)).as_kwargs()
     elif band == "montecarlo":
         if int(n_mc) != n_mc or n_mc < MIN_MC:
@@ -136,18 +167,6 @@ def model_frequency_response(
     )
 
 
-def state_space_response(a, b, c, d, z: np.ndarray) -> np.ndarray:
-    """``C (z I - A)^-1 B + D`` at every ``z``, shape ``(n, ny, nu)``."""
-    a = np.atleast_2d(np.asarray(a, dtype=float))
-    nx = a.shape[0]
-    d = np.asarray(d, dtype=float)
-    if nx == 0:
-        return np.broadcast_to(d.astype(complex), (z.shape[0], *d.shape)).copy()
-    m = z[:, None, None] * np.eye(nx) - a
-    x = np.linalg.solve(m, np.broadcast_to(np.asarray(b, dtype=complex), (z.shape[0], *b.shape)))
-    return np.asarray(c, dtype=float) @ x + d
-
-
 def _names(channels, n: int, prefix: str) -> list[str]:
     if len(channels) == n:
         return [ch.column for ch in channels]
@@ -155,10 +174,14 @@ def _names(channels, n: int, prefix: str) -> list[str]:
 
 
 def _checked_covariance(model: Model) -> np.ndarray | None:
-    """The parameter covariance of a polynomial model, or None when there is none."""
-    if model.poly is None or model.covariance is None or model.covariance.size == 0:
+    """The parameter covariance of the model, or None when there is none."""
+    if model.covariance is None or model.covariance.size == 0:
         return None
-    d = model.parameter_vector().size
+    if model.poly is not None:
+        d = model.parameter_vector().size
+    else:
+        ss = model.ss
+        d = ss_parameter_count(ss.A.shape[0], ss.B.shape[1], ss.C.shape[0])
     cov = np.asarray(model.covariance, dtype=float)
     if cov.shape != (d, d):
         raise InputDataError(
@@ -230,14 +253,48 @@ def _delta_std(blocks, cov, zinv, response) -> tuple[np.ndarray, np.ndarray]:
             c_rr = np.einsum("nk,kl,nl->n", jr, p, jr)
             c_ii = np.einsum("nk,kl,nl->n", ji, p, ji)
             c_ri = np.einsum("nk,kl,nl->n", jr, p, ji)
-            re, im = g.real, g.imag
-            mag2 = re**2 + im**2
-            # an enormous covariance overflows to inf: an infinitely wide band, not a warning
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                var_mag = (re**2 * c_rr + 2 * re * im * c_ri + im**2 * c_ii) / mag2
-                var_phase = (im**2 * c_rr - 2 * re * im * c_ri + re**2 * c_ii) / mag2**2
-            std_mag[:, i, j] = np.sqrt(np.clip(var_mag, 0.0, None))
-            std_phase[:, i, j] = np.sqrt(np.clip(var_phase, 0.0, None))
+            std_mag[:, i, j], std_phase[:, i, j] = _magnitude_phase_std(g, c_rr, c_ii, c_ri)
+    return std_mag, std_phase
+
+
+def _magnitude_phase_std(g, c_rr, c_ii, c_ri) -> tuple[np.ndarray, np.ndarray]:
+    """Standard deviations of ``|g|`` and of its phase from the covariance of ``(Re g, Im g)``."""
+    re, im = g.real, g.imag
+    mag2 = re**2 + im**2
+    # an enormous covariance overflows to inf: an infinitely wide band, not a warning
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        var_mag = (re**2 * c_rr + 2 * re * im * c_ri + im**2 * c_ii) / mag2
+        var_phase = (im**2 * c_rr - 2 * re * im * c_ri + re**2 * c_ii) / mag2**2
+    return np.sqrt(np.clip(var_mag, 0.0, None)), np.sqrt(np.clip(var_phase, 0.0, None))
+
+
+def _ss_delta_std(ss, cov, z, response) -> tuple[np.ndarray, np.ndarray]:
+    """Delta-method standard deviations of ``|G|`` and phase (radians) of a state space."""
+    n, m, l = ss.A.shape[0], ss.B.shape[1], ss.C.shape[0]  # noqa: E741
+    nf = z.shape[0]
+    if n:
+        res = np.linalg.inv(z[:, None, None] * np.eye(n) - ss.A)  # (nf, n, n)
+        cr, rb = ss.C @ res, res @ ss.B  # (nf, l, n), (nf, n, m)
+    else:
+        cr, rb = np.zeros((nf, l, 0)), np.zeros((nf, 0, m))
+    std_mag = np.zeros(response.shape)
+    std_phase = np.zeros(response.shape)
+    d = cov.shape[0]
+    parts = {k: v.astype(int) for k, v in ss_split(np.arange(d), n, m, l).items()}
+    for p in range(l):
+        for q in range(m):
+            jac = np.zeros((nf, d), dtype=complex)
+            jac[:, parts["A"].ravel()] = (cr[:, p, :, None] * rb[:, None, :, q]).reshape(nf, -1)
+            jac[:, parts["B"][:, q]] = cr[:, p, :]
+            jac[:, parts["C"][p, :]] = rb[:, :, q]
+            jac[:, parts["D"][p, q]] = 1.0
+            jr, ji = jac.real, jac.imag
+            c_rr = np.einsum("nk,kl,nl->n", jr, cov, jr)
+            c_ii = np.einsum("nk,kl,nl->n", ji, cov, ji)
+            c_ri = np.einsum("nk,kl,nl->n", jr, cov, ji)
+            std_mag[:, p, q], std_phase[:, p, q] = _magnitude_phase_std(
+                response[:, p, q], c_rr, c_ii, c_ri
+            )
     return std_mag, std_phase
 
 
@@ -249,14 +306,31 @@ def _draws(theta: np.ndarray, cov: np.ndarray, n: int, seed: int) -> np.ndarray:
     return theta + rng.standard_normal((n, theta.size)) @ factor.T
 
 
+def _ss_draw_responses(ss, cov, z, n_mc: int, seed: int) -> np.ndarray:
+    """Responses ``(n_mc, nf, ny, nu)`` of state spaces drawn from ``N(theta, cov)``."""
+    n, m, l = ss.A.shape[0], ss.B.shape[1], ss.C.shape[0]  # noqa: E741
+    mats = ss_split(_draws(ss_parameter_vector(ss), cov, n_mc, seed), n, m, l)
+    out = np.empty((n_mc, z.shape[0], l, m), dtype=complex)
+    for k in range(n_mc):
+        with np.errstate(all="ignore"):
+            out[k] = state_space_response(mats["A"][k], mats["B"][k], mats["C"][k], mats["D"][k], z)
+    return out
+
+
 def _montecarlo_band(model, cov, zinv, response, n_mc, seed, confidence) -> dict:
-    blocks = model.poly
-    draws = _draws(model.parameter_vector(), cov, n_mc, seed)
     lo_q, hi_q = 50.0 * (1.0 - confidence), 50.0 * (1.0 + confidence)
     shape = response.shape
     keys = ("std_mag", "std_phase", "mag_lo", "mag_hi", "ph_lo", "ph_hi")
     out = {k: np.zeros(shape) for k in keys}
     finite = np.ones(shape, dtype=bool)
+    if model.poly is None:
+        g_all = _ss_draw_responses(model.ss, cov, 1.0 / zinv, n_mc, seed)
+        for i in range(shape[1]):
+            for j in range(shape[2]):
+                _mc_stats(out, finite, g_all[:, :, i, j], response, i, j, lo_q, hi_q)
+        return _mc_result(out, finite, response)
+    blocks = model.poly
+    draws = _draws(model.parameter_vector(), cov, n_mc, seed)
     deg = max(max(len(b.A), *(len(f) for f in b.F), *(len(bb) for bb in b.B)) for b in blocks)
     zpow = zinv[None, :] ** np.arange(deg)[:, None]
     for i, (block, off) in enumerate(zip(blocks, _block_offsets(blocks), strict=True)):
@@ -269,13 +343,23 @@ def _montecarlo_band(model, cov, zinv, response, n_mc, seed, confidence) -> dict
             fv = np.hstack([ones, theta[:, f_idx[j]]]) @ zpow[: f_idx[j].size + 1]
             with np.errstate(divide="ignore", invalid="ignore"):
                 g = zinv ** block.nk[j] * bv / (av * fv)
-            mag = np.abs(g)
-            dev = np.angle(g * np.conj(response[:, i, j]))
-            finite[:, i, j] = np.all(np.isfinite(g), axis=0)
-            out["std_mag"][:, i, j] = np.std(mag, axis=0, ddof=1)
-            out["std_phase"][:, i, j] = np.degrees(np.std(dev, axis=0, ddof=1))
-            out["mag_lo"][:, i, j], out["mag_hi"][:, i, j] = np.percentile(mag, [lo_q, hi_q], 0)
-            out["ph_lo"][:, i, j], out["ph_hi"][:, i, j] = np.percentile(dev, [lo_q, hi_q], 0)
+            _mc_stats(out, finite, g, response, i, j, lo_q, hi_q)
+    return _mc_result(out, finite, response)
+
+
+def _mc_stats(out, finite, g, response, i, j, lo_q, hi_q) -> None:
+    """Spread of the drawn responses ``g`` (``(n_mc, nf)``) of pair ``(i, j)`` into `out`."""
+    with np.errstate(all="ignore"):
+        mag = np.abs(g)
+        dev = np.angle(g * np.conj(response[:, i, j]))
+        finite[:, i, j] = np.all(np.isfinite(g), axis=0)
+        out["std_mag"][:, i, j] = np.std(mag, axis=0, ddof=1)
+        out["std_phase"][:, i, j] = np.degrees(np.std(dev, axis=0, ddof=1))
+        out["mag_lo"][:, i, j], out["mag_hi"][:, i, j] = np.percentile(mag, [lo_q, hi_q], 0)
+        out["ph_lo"][:, i, j], out["ph_hi"][:, i, j] = np.percentile(dev, [lo_q, hi_q], 0)
+
+
+def _mc_result(out, finite, response) -> dict:
     phase = np.degrees(unwrap_phase(response))
     ph_lo, ph_hi = np.degrees(out["ph_lo"]), np.degrees(out["ph_hi"])
     with np.errstate(divide="ignore"):

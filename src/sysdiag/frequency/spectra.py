@@ -158,7 +158,7 @@ def welch_spectra(
     nu = records[0].u.shape[1]
     sums, n_seg, n_eff = 0.0, 0, 0.0
     for r in records:
-        s, k = _segment_sums(np.hstack([r.u, r.y]), w, step, detrend)
+        s, k = _segment_sums(np.concatenate([r.u.T, r.y.T]), w, step, detrend)
         sums = sums + s
         n_seg += k
         n_eff += _welch_dof(w, step, k)
@@ -181,17 +181,121 @@ def welch_spectra(
 
 def _segment_sums(x: np.ndarray, w: np.ndarray, step: int, detrend) -> tuple[np.ndarray, int]:
     """``sum_k X_k conj(X_k)^T`` over the windowed segments of one record (0 Hz dropped),
-    in blocks of about ``BLOCK_ELEMENTS`` samples, and the number of segments."""
+    in blocks of about ``BLOCK_ELEMENTS`` samples, and the number of segments.
+
+    ``x`` holds the channels first, shape (channels, N).
+
+    One pass: per block, the segments are detrended and windowed into one buffer
+    (:func:`windowed_segments_kernel`), transformed (one real FFT per channel and segment) and
+    every cross-product of the spectral matrix accumulated (:func:`spectral_sums_kernel`);
+    both kernels are compiled when numba is importable. A linear detrend goes through
+    ``scipy.signal.detrend`` instead of the first kernel.
+    """
     nperseg = w.size
-    view = np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=0)[::step]
-    k_total = view.shape[0]
-    per_block = max(1, BLOCK_ELEMENTS // (nperseg * x.shape[1]))
-    sums = 0.0
+    n_ch, n = x.shape
+    k_total = (n - nperseg) // step + 1
+    per_block = max(1, BLOCK_ELEMENTS // (nperseg * n_ch))
+    xt = np.ascontiguousarray(x, dtype=float)  # every segment contiguous
+    windowed, sums_kernel = _spectra_kernels(n_samples=xt.size)
+    acc = np.zeros((n_ch, n_ch, nperseg // 2 + 1), dtype=complex)
+    buf = np.empty((n_ch, min(per_block, k_total), nperseg))
+    spec = np.empty((n_ch, buf.shape[1], nperseg // 2 + 1), dtype=complex)
+    w = np.ascontiguousarray(w, dtype=float)
     for k0 in range(0, k_total, per_block):
-        seg = _detrend(view[k0 : k0 + per_block], detrend, axis=-1) * w
-        spec = np.fft.rfft(seg, axis=-1)[:, :, 1:]  # (K, channels, bins)
-        sums = sums + np.einsum("kaf,kbf->fab", spec, np.conj(spec))
-    return sums, k_total
+        kb = min(per_block, k_total - k0)
+        seg = buf[:, :kb]
+        if detrend == "linear":
+            view = np.lib.stride_tricks.sliding_window_view(xt, nperseg, axis=1)[:, ::step]
+            seg[...] = _detrend(view[:, k0 : k0 + kb], detrend, axis=-1) * w
+        else:
+            windowed(xt, k0 * step, step, w, bool(detrend), seg)
+        sums_kernel(np.fft.rfft(seg, axis=-1, out=spec[:, :kb]), acc)
+    for a in range(n_ch):
+        for b in range(a + 1, n_ch):
+            acc[b, a] = np.conj(acc[a, b])
+    return np.moveaxis(acc[:, :, 1:], -1, 0), k_total
+
+
+def windowed_segments_kernel(x, start, step, w, detrend, out):
+    """``out[c, k] = (x[c, i : i + nperseg] - mean) w`` with ``i = start + k step`` (the mean
+    subtracted when ``detrend``; ``scipy.signal.detrend(type="constant")`` then the window)."""
+    n_ch, kb, nperseg = out.shape
+    for c in range(n_ch):
+        xc = x[c]
+        for k in range(kb):
+            i0 = start + k * step
+            mean = segment_sum(xc, i0, nperseg) / nperseg if detrend else 0.0
+            window_range(xc, i0, mean, w, out[c, k])
+
+
+def spectral_sums_kernel(spec, acc):
+    """``acc[a, b] += sum_k spec[a, k] conj(spec[b, k])`` for ``a <= b`` (the upper triangle
+    of the spectral matrix, per frequency bin)."""
+    n_ch, kb, _ = spec.shape
+    for a in range(n_ch):
+        for b in range(a, n_ch):
+            for k in range(kb):
+                cross_range(spec[a, k], spec[b, k], acc[a, b])
+
+
+def segment_sum(x, i0, n):
+    """``sum x[i0 : i0 + n]``."""
+    return float(np.sum(x[i0 : i0 + n]))
+
+
+def window_range(x, i0, mean, w, out):
+    """``out = (x[i0 : i0 + len(w)] - mean) w``."""
+    np.subtract(x[i0 : i0 + w.shape[0]], mean, out=out)
+    out *= w
+
+
+def cross_range(xa, xb, acc):
+    """``acc += xa conj(xb)``."""
+    acc += xa * np.conj(xb)
+
+
+def segment_sum_loop(x, i0, n):
+    """Loop form of :func:`segment_sum`."""
+    xx = x[i0 : i0 + n]
+    s = 0.0
+    for k in range(n):
+        s += xx[k]
+    return s
+
+
+def window_range_loop(x, i0, mean, w, out):
+    """Loop form of :func:`window_range`."""
+    xx = x[i0 : i0 + w.shape[0]]
+    for k in range(w.shape[0]):
+        out[k] = (xx[k] - mean) * w[k]
+
+
+def cross_range_loop(xa, xb, acc):
+    """Loop form of :func:`cross_range`."""
+    for f in range(acc.shape[0]):
+        p = xa[f]
+        q = xb[f]
+        acc[f] += complex(p.real * q.real + p.imag * q.imag, p.imag * q.real - p.real * q.imag)
+
+
+_SPECTRA_LOOPS = {
+    "segment_sum": segment_sum_loop,
+    "window_range": window_range_loop,
+    "cross_range": cross_range_loop,
+}
+
+
+def _spectra_kernels(jit: bool | None = None, n_samples: int | None = None):
+    """The two Welch kernels: compiled or plain Python (default
+    :func:`sysdiag.identify.kernels.use_jit` for ``n_samples``)."""
+    from sysdiag.identify.kernels import compile_kernel, use_jit
+
+    if not use_jit(jit, n_samples):
+        return windowed_segments_kernel, spectral_sums_kernel
+    return (
+        compile_kernel(windowed_segments_kernel, _SPECTRA_LOOPS),
+        compile_kernel(spectral_sums_kernel, _SPECTRA_LOOPS),
+    )
 
 
 def _welch_dof(w: np.ndarray, step: int, k: int) -> float:

@@ -1,18 +1,28 @@
-"""ARX estimation by least squares through an in-place QR factorisation of ``[Phi | y]``.
+"""ARX estimation by least squares from a triangular factor of ``[Phi | y]``.
 
 For each output ``i`` the MISO block ``A_i(q) y_i(t) = sum_j B_ij(q) q^-nk_j u_j(t) + e_i(t)`` is
-fitted by minimising ``||y - Phi theta||^2 + ridge ||theta||^2``. The augmented matrix
-``[Phi | y]`` (plus ``sqrt(ridge) I`` rows) is triangularised once (LAPACK ``geqrf`` in place,
-never the normal equations): its triangular factor ``R`` gives the estimate, the loss and the
-parameter covariance ``sigma^2 R^-1 R^-T``. The same factor serves every sub-model made of a
-subset of its columns (:func:`arx_qr_grid`, used by order selection).
+fitted by minimising ``||y - Phi theta||^2 + ridge ||theta||^2``. The factor ``R`` of the
+augmented matrix ``[Phi | y]`` (``R^T R = [Phi | y]^T [Phi | y]``, plus ``ridge`` on the
+parameter diagonal) gives the estimate, the loss and the parameter covariance
+``sigma^2 R^-1 R^-T``; the same factor serves every sub-model made of a subset of its columns
+(:func:`arx_qr_grid`, used by order selection). :func:`arx_factor` forms it one of two ways:
+
+* ``"gram"`` (the fast path): the Gram matrix accumulated in one compiled pass over the channels
+  (:func:`sysdiag.identify.regressors.arx_gram`, no regressor matrix) and its Cholesky factor.
+  Normal equations lose accuracy as the square of the condition number, so the factor is only
+  used when the column-scaled ``R`` has a condition number below :data:`GRAM_CONDITION_LIMIT`
+  and the residual keeps a fraction :data:`GRAM_RESIDUAL_FLOOR` of the output's energy (below
+  it the loss would come from a cancellation);
+* ``"qr"`` (the fallback, and the reference): the regressor streamed block by block through an
+  in-place Householder QR (:func:`arx_triangle`), as stable as one QR of the whole matrix.
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
-from dataclasses import dataclass
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -21,12 +31,16 @@ from scipy import signal
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.criteria import information_criteria, nrmse_fit
+from sysdiag.identify.criteria import sse_criteria
+from sysdiag.identify.kernels import block_size, kernel, use_jit
 from sysdiag.identify.regressors import (
     Record,
+    arx_columns,
+    arx_gram,
     as_records,
     check_finite,
     check_sample_count,
+    contiguous_channels,
     diagnose_rank,
     fill_rows,
     max_lag,
@@ -42,6 +56,16 @@ DEFAULT_NB = 2
 DEFAULT_NK = 1
 #: Size of one row block of the streamed QR (cache-sized).
 BLOCK_BYTES = 1 << 21
+#: Largest condition number of the column-scaled factor for which the normal equations are
+#: used: their relative error is about ``cond^2 eps`` (2e-8 here, far below the statistical
+#: error of any estimate such a regressor gives); above it the streamed QR is used.
+GRAM_CONDITION_LIMIT = 1e4
+#: Smallest ``SSE / sum y^2`` for the normal equations (the SSE they give is a difference of
+#: sums, exact to about ``eps sum y^2``); noise-free data take the QR.
+GRAM_RESIDUAL_FLOOR = 1e-6
+#: Factorisation methods of :func:`arx_factor`.
+FACTOR_METHODS = ("auto", "gram", "qr")
+_FACTOR_NAMES = {"gram": "normal equations (Cholesky)", "qr": "streamed QR"}
 _EPS = np.finfo(float).eps
 
 
@@ -55,27 +79,42 @@ class BlockFit:
         ``[a_1..a_na, b_1 .., b_nu]``.
     unscaled_cov : ndarray, shape (d, d)
         ``R^-1 R^-T`` (``(Phi^T Phi + ridge I)^-1``); times ``sigma2`` the covariance.
-    residuals : ndarray, shape (M,)
-        One-step prediction errors over the stacked rows.
     target : ndarray, shape (M,)
         The output samples the rows predict (``y(t)``, ``t >= n_start`` of every record).
     sigma2 : float
         ``SSE / (M - d)``.
     condition : float
         Condition number of the column-scaled regressor.
+    path : str
+        How the factor was formed: ``"gram"`` or ``"qr"`` (:func:`arx_factor`).
+    sse : float
+        Residual sum of squares (without the ridge term), from the factor.
+    residual_fn : callable, optional
+        Computes :attr:`residuals` when they are first asked for.
     """
 
     theta: np.ndarray
     unscaled_cov: np.ndarray
-    residuals: np.ndarray
     target: np.ndarray
     sigma2: float
     condition: float
+    path: str = "qr"
+    sse: float = float("nan")
+    residual_fn: Callable[[], np.ndarray] | None = field(default=None, repr=False)
+    _residuals: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def covariance(self) -> np.ndarray:
         """``sigma2 * R^-1 R^-T``."""
         return self.sigma2 * self.unscaled_cov
+
+    @property
+    def residuals(self) -> np.ndarray:
+        """One-step prediction errors over the stacked rows, shape (M,) (computed on first use:
+        a fit needs only their sum of squares)."""
+        if self._residuals is None and self.residual_fn is not None:
+            self._residuals = self.residual_fn()
+        return self._residuals
 
 
 def qr_triangle(aug: np.ndarray) -> np.ndarray:
@@ -173,6 +212,126 @@ def scaled_condition(r: np.ndarray) -> float:
     return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
 
 
+def gram_factor(gram: np.ndarray, ridge: float = 0.0) -> tuple[np.ndarray, float] | None:
+    """Cholesky factor of an augmented Gram matrix, or None when it is not safe to use.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (d + 1, d + 1)
+        ``[Phi | y]^T [Phi | y]``.
+    ridge : float, optional
+        Added to the parameter diagonal.
+
+    Returns
+    -------
+    (ndarray, float) or None
+        The upper-triangular ``R`` (``R^T R = gram + ridge``, positive diagonal) and the
+        condition number of its column-scaled parameter block; None when the Gram matrix is not
+        finite or not positive definite, the condition number exceeds
+        :data:`GRAM_CONDITION_LIMIT` or the residual is below :data:`GRAM_RESIDUAL_FLOOR`.
+    """
+    d = gram.shape[0] - 1
+    g = gram.copy()
+    g[np.arange(d), np.arange(d)] += ridge
+    scale = np.sqrt(np.diag(g))
+    if not np.all(np.isfinite(g)) or np.any(scale == 0):
+        return None
+    try:
+        rs = sla.cholesky(g / np.outer(scale, scale), lower=False, check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    cond = scaled_condition(rs[:d, :d])
+    if not cond <= GRAM_CONDITION_LIMIT or rs[d, d] ** 2 < GRAM_RESIDUAL_FLOOR:
+        return None
+    return rs * scale, cond
+
+
+def arx_factor(
+    records: Sequence[Record],
+    na: int,
+    nb: Sequence[int],
+    nk: Sequence[int],
+    n_start: int,
+    ridge: float = 0.0,
+    *,
+    method: str = "auto",
+    jit: bool | None = None,
+) -> tuple[np.ndarray, str]:
+    """Triangular factor of ``[Phi | y]`` (with ridge) by normal equations or streamed QR.
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        Per record the output (N,) and inputs (N, nu).
+    na, nb, nk
+        Orders (``nb``, ``nk`` per input).
+    n_start : int
+        First sample of each record (at least the maximal lag).
+    ridge : float, optional
+        Tikhonov weight.
+    method : {"auto", "gram", "qr"}, optional
+        ``"auto"``: the Gram path when :func:`gram_factor` accepts it, else the QR;
+        ``"qr"``: always the streamed QR; ``"gram"``: the Gram path only (raises if refused).
+    jit : bool, optional
+        Compiled Gram kernel (default: :func:`~sysdiag.identify.kernels.use_jit`).
+
+    Returns
+    -------
+    r_aug : ndarray, shape (k, d + 1)
+        Upper triangular, ``R^T R = [Phi | y]^T [Phi | y]`` (+ ridge).
+    path : str
+        ``"gram"`` or ``"qr"``: how it was formed.
+
+    Raises
+    ------
+    ValueError
+        Unknown method, or ``"gram"`` refused.
+    """
+    if method not in FACTOR_METHODS:
+        raise ValueError(f"method must be one of {FACTOR_METHODS}, got {method!r}")
+    if method != "qr":
+        got = gram_factor(arx_gram(records, na, nb, nk, n_start, jit), ridge)
+        if got is not None:
+            return got[0], "gram"
+        if method == "gram":
+            raise ValueError("the Gram matrix is ill-conditioned (or singular): use the QR")
+    return arx_triangle(records, na, nb, nk, n_start, ridge), "qr"
+
+
+def equation_errors(
+    records: Sequence[Record],
+    theta: np.ndarray,
+    na: int,
+    nb: Sequence[int],
+    nk: Sequence[int],
+    n_start: int,
+    jit: bool | None = None,
+) -> tuple[np.ndarray, float]:
+    """ARX equation errors ``y - Phi theta`` over the stacked rows and their sum of squares,
+    in one fused pass per record (:func:`sysdiag.identify.kernels.lagged_residual_kernel`).
+
+    Returns
+    -------
+    e : ndarray, shape (M,)
+    sse : float
+    """
+    ch, lag, sign = (c[:-1] for c in arx_columns(na, nb, nk))
+    w = np.ascontiguousarray(sign * theta, dtype=float)
+    rows = [max(y.shape[0] - n_start, 0) for y, _ in records]
+    use = use_jit(jit, sum(rows))
+    run = kernel("lagged_residual", use)
+    e = np.empty(sum(rows))
+    sse, r0 = 0.0, 0
+    for (y, u), m in zip(records, rows, strict=True):
+        if m == 0:
+            continue
+        n = y.shape[0]
+        part = e[r0 : r0 + m]
+        sse += run(contiguous_channels(y, u), ch, lag, w, int(n_start), n, block_size(use, n), part)
+        r0 += m
+    return e, float(sse)
+
+
 def arx_residuals(records: Sequence[Record], a_poly, b_polys, nk, n_start: int) -> np.ndarray:
     """Equation errors ``A(q) y - sum_j B_j(q) q^-nk_j u_j`` over the stacked rows (FIR filters).
 
@@ -206,8 +365,9 @@ def arx_residuals(records: Sequence[Record], a_poly, b_polys, nk, n_start: int) 
 
 
 def stacked_target(records: Sequence[Record], n_start: int) -> np.ndarray:
-    """``y(t)`` for ``t >= n_start`` of every record, stacked."""
-    return np.concatenate([y[n_start:] for y, _ in records if y.shape[0] > n_start])
+    """``y(t)`` for ``t >= n_start`` of every record, stacked (a view for one record)."""
+    parts = [y[n_start:] for y, _ in records if y.shape[0] > n_start]
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 def fit_arx_block(
@@ -219,6 +379,8 @@ def fit_arx_block(
     ridge: float = 0.0,
     n_start: int | None = None,
     names: Sequence[str] | None = None,
+    method: str = "auto",
+    jit: bool | None = None,
 ) -> BlockFit:
     """Least-squares (optionally ridge) ARX fit of one output.
 
@@ -236,6 +398,10 @@ def fit_arx_block(
         First sample of each record used (default the maximal lag).
     names : sequence of str, optional
         Output name then input names, for messages.
+    method : {"auto", "gram", "qr"}, optional
+        How the triangular factor is formed (:func:`arx_factor`).
+    jit : bool, optional
+        Compiled kernels (default: :func:`~sysdiag.identify.kernels.use_jit`).
 
     Returns
     -------
@@ -253,22 +419,26 @@ def fit_arx_block(
     n_start = max_lag(na, nb, nk) if n_start is None else n_start
     d = n_columns(na, nb)
     m = check_sample_count(records, na, nb, nk, n_start)
-    r_aug = arx_triangle(records, na, nb, nk, n_start, ridge)
-    if not np.all(np.isfinite(r_aug)):
+    r_aug, path = arx_factor(records, na, nb, nk, n_start, ridge, method=method, jit=jit)
+    if path == "qr" and not np.all(np.isfinite(r_aug)):
         check_finite(records, names)
-    theta, r = split_triangle(r_aug)
-    if ridge == 0 and numerical_rank(r, max(m, d) * _EPS) < d:
+    r = r_aug[:d, :d]
+    # before the solve: an exactly singular R (an input that is all zeros after the mean
+    # removal, say) would make the triangular solve fail without saying which column
+    if path == "qr" and ridge == 0 and numerical_rank(r, max(m, d) * _EPS) < d:
         diagnose_rank(records, na, nb, nk, n_start, r, names)
-    b_polys = np.split(theta[na:], np.cumsum(nb)[:-1]) if nu else []
-    e = arx_residuals(records, np.concatenate([[1.0], theta[:na]]), b_polys, nk, n_start)
+    theta, r = split_triangle(r_aug)
+    sse = max(float(r_aug[d, d]) ** 2 - ridge * float(theta @ theta), 0.0)
     rinv = sla.solve_triangular(r, np.eye(d), check_finite=False)
     return BlockFit(
         theta=theta,
         unscaled_cov=rinv @ rinv.T,
-        residuals=e,
         target=stacked_target(records, n_start),
-        sigma2=float(e @ e) / (m - d),
+        sigma2=sse / (m - d),
         condition=scaled_condition(r),
+        path=path,
+        sse=sse,
+        residual_fn=lambda: equation_errors(records, theta, na, nb, nk, n_start, jit)[0],
     )
 
 
@@ -298,23 +468,24 @@ def assemble_model(
     structure: str,
     records: Sequence[IOData],
     blocks: Sequence[PolyBlock],
-    residuals: Sequence[np.ndarray],
+    sse: Sequence[float],
     targets: Sequence[np.ndarray],
     covariances: Sequence[np.ndarray],
     info: dict,
 ) -> Model:
-    """A polynomial :class:`Model` from per-output one-step errors and parameter covariances.
+    """A polynomial :class:`Model` from per-output one-step error sums and parameter covariances.
 
-    ``covariance`` is block-diagonal over outputs, ``noise_variance`` ``SSE_i / (M - d_i)``,
-    ``fit`` the :func:`information_criteria` of the stacked errors plus ``fit_percent`` (the
-    one-step prediction NRMSE of every output over the same rows).
+    ``sse`` holds the residual sum of squares of each output over the rows whose outputs are
+    ``targets``. ``covariance`` is block-diagonal over outputs, ``noise_variance``
+    ``SSE_i / (M - d_i)``, ``fit`` the :func:`~sysdiag.identify.criteria.information_criteria`
+    of the errors plus ``fit_percent`` (the one-step prediction NRMSE of every output over the
+    same rows).
     """
-    e = np.column_stack(residuals)
-    y = np.column_stack(targets)
+    sse = np.asarray(sse, dtype=float)
+    n = int(targets[0].shape[0])
     dims = [c.shape[0] for c in covariances]
-    fit = information_criteria(e, int(sum(dims)))
-    fit["fit_percent"] = [float(v) for v in nrmse_fit(y, y - e)]
-    sse = np.einsum("ij,ij->j", e, e)
+    fit = sse_criteria(sse, n, int(sum(dims)))
+    fit["fit_percent"] = [_fit_percent(s, y) for s, y in zip(sse, targets, strict=True)]
     first = records[0]
     return Model(
         structure=structure,
@@ -322,15 +493,24 @@ def assemble_model(
         inputs=list(first.inputs),
         outputs=list(first.outputs),
         poly=list(blocks),
-        noise_variance=sse / np.maximum(e.shape[0] - np.array(dims), 1),
+        noise_variance=sse / np.maximum(n - np.array(dims), 1),
         covariance=sla.block_diag(*covariances),
         fit=fit,
         info=info,
     )
 
 
+def _fit_percent(sse: float, y: np.ndarray) -> float:
+    """:func:`~sysdiag.identify.criteria.nrmse_fit` of one output from its residual SSE."""
+    y = np.ascontiguousarray(y, dtype=float)
+    use = use_jit(None, y.shape[0])
+    den = math.sqrt(kernel("centered_ss", use)(y, block_size(use, y.shape[0])))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(100.0 * (1.0 - np.float64(math.sqrt(sse)) / den))
+
+
 def fit_arx(datas: IOData | list[IOData], cfg: IdentifyConfig) -> Model:
-    """Fit an ARX model, one MISO block per output, by QR least squares.
+    """Fit an ARX model, one MISO block per output, by least squares (:func:`arx_factor`).
 
     Parameters
     ----------
@@ -348,8 +528,9 @@ def fit_arx(datas: IOData | list[IOData], cfg: IdentifyConfig) -> Model:
         (Phi_i^T Phi_i + ridge I)^-1``), ``noise_variance`` ``SSE_i / (M - d_i)``, ``fit`` the
         :func:`~sysdiag.identify.criteria.information_criteria` of the residuals plus
         ``fit_percent`` (one-step prediction NRMSE per output on the estimation rows), ``info``
-        ``method, orders, n_records, n_samples, n_used, first_sample, ridge,
-        condition_number``.
+        ``method, factorization`` (per output ``"normal equations (Cholesky)"`` or
+        ``"streamed QR"``, see :func:`arx_factor`), ``orders, n_records, n_samples, n_used,
+        first_sample, ridge, condition_number``.
 
     Raises
     ------
@@ -374,11 +555,12 @@ def fit_arx(datas: IOData | list[IOData], cfg: IdentifyConfig) -> Model:
         fits.append(f)
         blocks.append(block_from_theta(f.theta, na, nb, nk))
     info = {
-        "method": "least squares (QR)",
+        "method": "least squares",
+        "factorization": [_FACTOR_NAMES[f.path] for f in fits],
         "orders": {"na": na, "nb": nb, "nk": nk},
         "n_records": len(records),
         "n_samples": int(sum(r.n_samples for r in records)),
-        "n_used": int(fits[0].residuals.shape[0]),
+        "n_used": int(fits[0].target.shape[0]),
         "first_sample": n0,
         "ridge": float(cfg.ridge),
         "condition_number": [f.condition for f in fits],
@@ -387,7 +569,7 @@ def fit_arx(datas: IOData | list[IOData], cfg: IdentifyConfig) -> Model:
         "arx",
         records,
         blocks,
-        [f.residuals for f in fits],
+        [f.sse for f in fits],
         [f.target for f in fits],
         [f.covariance for f in fits],
         info,
@@ -414,13 +596,17 @@ def arx_qr_grid(
     *,
     n_start: int | None = None,
     ridge: float = 0.0,
+    method: str = "auto",
+    jit: bool | None = None,
 ) -> list[dict]:
-    """Fit every ARX ``(na, nb)`` of a grid (fixed delays) from ONE QR factorisation.
+    """Fit every ARX ``(na, nb)`` of a grid (fixed delays) from ONE factorisation.
 
-    The regressor of the largest orders ``[Phi_max | y]`` is triangularised once
-    (``Phi_max = Q R``); a smaller model uses a column subset ``S``, and since ``Phi_max[:, S] =
-    Q R[:, S]`` its least-squares problem is solved exactly on the small matrix ``R[:, S | y]``
-    (a QR of at most ``(d_max + 1)`` rows), which also gives its residual sum of squares.
+    The triangular factor ``R`` of the regressor of the largest orders ``[Phi_max | y]`` is
+    formed once (:func:`arx_factor`: one Gram pass and a Cholesky factor, or the streamed QR;
+    either way ``Phi_max = Q R`` with orthonormal ``Q``); a smaller model uses a column subset
+    ``S``, and since ``Phi_max[:, S] = Q R[:, S]`` its least-squares problem is solved exactly
+    on the small matrix ``R[:, S | y]`` (a QR of at most ``(d_max + 1)`` rows), which also
+    gives its residual sum of squares.
 
     Parameters
     ----------
@@ -434,6 +620,10 @@ def arx_qr_grid(
         Common first sample of each record (default: the maximal lag of the largest model).
     ridge : float, optional
         Tikhonov weight, as in :func:`fit_arx_block`.
+    method : {"auto", "gram", "qr"}, optional
+        How the factor is formed (:func:`arx_factor`).
+    jit : bool, optional
+        Compiled kernels (default: :func:`~sysdiag.identify.kernels.use_jit`).
 
     Returns
     -------
@@ -454,8 +644,8 @@ def arx_qr_grid(
     n_start = lag0 if n_start is None else max(n_start, lag0)
     m = check_sample_count(records, na_max, nb_full, nk, n_start)
     dmax = n_columns(na_max, nb_full)
-    r_aug = arx_triangle(records, na_max, nb_full, nk, n_start, ridge)
-    if not np.all(np.isfinite(r_aug)):
+    r_aug, path = arx_factor(records, na_max, nb_full, nk, n_start, ridge, method=method, jit=jit)
+    if path == "qr" and not np.all(np.isfinite(r_aug)):
         check_finite(records, ["y", *(f"u{j + 1}" for j in range(nu))])
     rtol = max(m, dmax) * _EPS
     max_full = ridge > 0 or numerical_rank(r_aug[:dmax, :dmax], rtol) == dmax

@@ -8,7 +8,9 @@ The rule, in the order it runs:
 2. **Delay.** ``identify.nk`` when given (``--nk`` or ``--estimate-delay``), otherwise
    :func:`~sysdiag.identify.order.estimate_delay` per input on the estimation part (1 when no
    impulse-response coefficient is significant). The ARX grid also tries the delays one below
-   and one above it (and 1, so that ARX(2,2,1) is always a candidate).
+   and one above it (and 1, so that ARX(2,2,1) is always a candidate); when the grid's best
+   ARX model has another delay, the PEM families are also tried at that one, after the first
+   (``info["auto"]["delay"]["pem_nk"]``).
 3. **Candidates** (``auto.candidates`` narrows the families), cheapest first: the ARX grid
    (``na, nb`` in ``1 .. 2 max_order``, all solved from one QR per delay), MOESP with the order
    of the largest singular-value gap, then OE, ARMAX and BJ by PEM (their own IV/ARX start) at
@@ -139,9 +141,16 @@ def _search(records: list[IOData], cfg: IdentifyConfig, progress, threads) -> Mo
             raise _OutOfTime
 
     best_arx_na = None
+    pem_delay = delay
     if "arx" in families:
-        arx_rows, best_arx_na = _arx_candidates(split, cfg, delay)
+        arx_rows, best_arx_na, best_arx_nk = _arx_candidates(split, cfg, delay)
         rows += arx_rows
+        if best_arx_nk is not None and cfg.nk is None:
+            # The grid's held-out choice of the delay (it tries the estimate and its
+            # neighbours) can differ from the impulse response's: the PEM families are tried
+            # at both (robot arm: the impulse response says 1, the held-out data 0, and OE
+            # at nk = 0 is the sweep's best model).
+            pem_delay = best_arx_nk
     # MOESP also gives the PEM candidates their order, so it runs (but cannot win) when only
     # PEM families are candidates.
     pem = [f for f in families if f in ("oe", "armax", "bj")]
@@ -161,18 +170,24 @@ def _search(records: list[IOData], cfg: IdentifyConfig, progress, threads) -> Mo
         n0 = best_arx_na or DEFAULT_ORDER
     n0 = max(1, min(n0, auto.max_order))
     plan = _pem_plan(families, n0, delay, auto.max_order)
+    if pem_delay != delay:
+        plan += _pem_plan(families, n0, pem_delay, auto.max_order)
     for k, (fam, orders) in enumerate(plan):
         if progress is not None:
             progress(k, len(plan))
         rows.append(_run(fam, orders, split, cfg, est, tick, over))
-    model, winner, reason = _choose_and_refit(rows, records, est, auto.tolerance)
+    model, winner, reason = _choose_and_refit(rows, records, est, auto.tolerance, cfg.bootstrap)
     for r in rows:
         r.pop("_cfg", None)
         r["selected"] = r is winner
     model.info["auto"] = {
         "rule": RULE.format(tol=auto.tolerance),
         "holdout": split.description,
-        "delay": {"nk": delay[0] if len(delay) == 1 else delay, "source": delay_source},
+        "delay": {
+            "nk": delay[0] if len(delay) == 1 else delay,
+            "source": delay_source,
+            "pem_nk": pem_delay[0] if len(pem_delay) == 1 else pem_delay,
+        },
         "budget_s": auto.budget_s,
         "elapsed_s": round(time.perf_counter() - t0, 3),
         "candidates": rows,
@@ -222,7 +237,8 @@ def _pem_plan(families: list[str], n0: int, nk: list[int], max_order: int) -> li
 def _candidate_cfg(cfg: IdentifyConfig, fam: str, orders: dict) -> IdentifyConfig:
     base = {k: None for k in ("na", "nb", "nc", "nd", "nf", "order")}
     base.update(orders)
-    return cfg.model_copy(update={"structure": fam, "grid": None, **base})
+    # Candidates need no covariance (a subspace one costs a bootstrap): only the refit gets it.
+    return cfg.model_copy(update={"structure": fam, "grid": None, "bootstrap": 0, **base})
 
 
 # -- estimating one candidate ---------------------------------------------------------------------
@@ -358,7 +374,11 @@ def _arx_candidates(split: Split, cfg: IdentifyConfig, delay: list[int]):
     )
     rows.append(summary)
     best_na = scored[0][2]["na"] if scored else None
-    return rows, best_na
+    best_nk = None
+    if scored:
+        nk_best = scored[0][2]["nk"]
+        best_nk = list(nk_best) if isinstance(nk_best, list) else [nk_best] * nu
+    return rows, best_na, best_nk
 
 
 def _arx_row(cfg, score, d, orders, rms, fit, note: str = "") -> dict:
@@ -392,7 +412,7 @@ def _ranked(rows: list[dict], tol: float) -> list[dict]:
     return out
 
 
-def _choose_and_refit(rows, records, est, tol):
+def _choose_and_refit(rows, records, est, tol, bootstrap: int):
     ranked = _ranked(rows, tol)
     if not ranked:
         notes = "; ".join(f"{r['label']}: {r['note']}" for r in rows if r["note"])
@@ -405,7 +425,8 @@ def _choose_and_refit(rows, records, est, tol):
     for row in ranked:
         try:
             with np.errstate(all="ignore"):
-                model = est(row["structure"], records, row["_cfg"])
+                refit_cfg = row["_cfg"].model_copy(update={"bootstrap": bootstrap})
+                model = est(row["structure"], records, refit_cfg)
         except (SysdiagError, np.linalg.LinAlgError, ValueError) as exc:
             row["note"] = f"refit on all the data failed: {_first_line(exc)}"
             continue

@@ -12,7 +12,20 @@ Order = Annotated[int, Field(ge=0)]
 OrderOrList = Order | list[Order]
 Range = tuple[Order, Order]
 
-STRUCTURES = ("arx", "armax", "oe", "bj", "poly", "iv", "n4sid", "moesp", "rls", "auto")
+STRUCTURES = (
+    "arx",
+    "armax",
+    "oe",
+    "bj",
+    "poly",
+    "iv",
+    "n4sid",
+    "moesp",
+    "rls",
+    "auto",
+    "tf",
+    "greybox",
+)
 #: Candidate families of the automatic mode (``identify.structure: auto``).
 AUTO_CANDIDATES = ("arx", "oe", "armax", "bj", "moesp")
 #: Keys that, given without a structure, keep the old default structure ARX (a command line
@@ -23,8 +36,13 @@ ARX_KEYS = ("na", "nb", "nc", "nd", "nf", "grid")
 class PreprocessConfig(StrictModel):
     """Done to the data before estimation and recorded in the model."""
 
-    remove_mean: bool = False
+    remove_mean: bool = True
+    """Remove the estimation data's means (pooled over several records) and store them in the
+    model as its offsets, which simulation and prediction then apply (see
+    :mod:`sysdiag.identify.preprocess`). False: a model of the absolute signals (zero offsets)."""
     detrend: bool = False
+    """Remove each record's linear trend instead of the means (the model's offsets are the
+    means; another record has its own trend removed)."""
     prefilter: tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(gt=0)]] | None = None
     """Band-pass (low, high) in Hz applied to input and output alike (low 0 = low-pass)."""
     decimate: Annotated[int, Field(ge=1)] = 1
@@ -64,6 +82,57 @@ class AutoConfig(StrictModel):
     """Largest order of the PEM and subspace candidates (ARX: twice this)."""
 
 
+class FrfFitConfig(StrictModel):
+    """Fitting a model to a frequency response (``identify frf.csv``), see
+    :mod:`sysdiag.identify.frf_fit`."""
+
+    fmin: Annotated[float, Field(ge=0)] | None = None
+    """Lowest frequency used, Hz (None: the FRF's first)."""
+    fmax: Annotated[float, Field(gt=0)] | None = None
+    """Highest frequency used, Hz (None: the FRF's last)."""
+    weighting: Literal["auto", "variance", "uniform", "relative"] = "auto"
+    """Weights of the nonlinear least-squares step: ``variance`` (one over the FRF's variance,
+    from its ``std_mag`` column or from coherence and averages), ``uniform`` (absolute
+    error), ``relative`` (error relative to ``|H|``); ``auto``: ``variance`` when the FRF
+    has one, else ``relative``."""
+    sk_iterations: Annotated[int, Field(ge=1)] = 20
+    """Sanathanan-Koerner iterations before the nonlinear step."""
+    domain: Literal["auto", "sampled", "continuous"] = "auto"
+    """A continuous model (``structure: tf`` or ``greybox``) is compared with the FRF as its
+    ZOH/FOH discretisation (``sampled``: the FRF of sampled data or of a discrete model) or as
+    ``G(j w)`` itself (``continuous``: an analyser's FRF); ``auto``: sampled when the FRF
+    records a sample time."""
+
+
+class GreyboxParameter(StrictModel):
+    """One named physical parameter of a grey-box model."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")]
+    value: float
+    """Initial value (the value, when fixed)."""
+    unit: str = ""
+    min: float | None = None
+    max: float | None = None
+    fixed: bool = False
+
+
+class GreyboxConfig(StrictModel):
+    """The ``identify.model`` block: a continuous model written as expressions of named
+    parameters (see :mod:`sysdiag.identify.greybox.model`). Give ``A, B, C`` (and
+    optionally ``D``) as lists of rows of expressions, or ``num`` and ``den`` (descending
+    powers of ``s``)."""
+
+    parameters: list[GreyboxParameter] = Field(min_length=1)
+    A: list[list[str | float]] | None = None
+    B: list[list[str | float]] | None = None
+    C: list[list[str | float]] | None = None
+    D: list[list[str | float]] | None = None
+    num: list[str | float] | None = None
+    den: list[str | float] | None = None
+    states: list[str] | None = None
+    """Names of the states (documentation only)."""
+
+
 class IdentifyConfig(StrictModel):
     """Options of ``sysdiag identify``.
 
@@ -96,10 +165,37 @@ class IdentifyConfig(StrictModel):
     """Write (exit 0, with a warning) a PEM estimate that stopped without converging
     (``max_iter`` reached or the search stalled); by default that is an estimation failure."""
     init: Literal["auto", "iv", "smb", "arx"] = "auto"
+    starts: Literal["auto", "single", "all"] = "auto"
+    """PEM start points: ``single`` (the ``init`` one), ``all`` (ARX, IV, Steiglitz-McBride and
+    subspace starts, the lowest loss kept), ``auto`` (all of them for output-error type
+    structures of order 3 or more, where the default start can end in a local minimum; see
+    :func:`sysdiag.identify.pem.estimator.fit_pem`)."""
+    bootstrap: Annotated[int, Field(ge=0)] = 100
+    """Subspace models: residual-bootstrap replicates of the parameter covariance (0: none);
+    see :mod:`sysdiag.identify.subspace.covariance`."""
+    bootstrap_seed: int = 0
     forgetting: Annotated[float, Field(gt=0, le=1)] = 1.0
     rls_method: Literal["rls", "kalman", "rpem"] = "rls"
     drift: Annotated[float, Field(ge=0)] = 0.0
     """Random-walk variance of the parameters (Kalman-filter form of RLS)."""
+    np: Order | None = None
+    """Continuous transfer function (``structure: tf``): number of poles."""
+    nz: Order | None = None
+    """Continuous transfer function: number of zeros (default 0)."""
+    delay: bool = False
+    """Continuous transfer function: estimate the input delay (seconds, any fraction of a
+    sample; zero-order hold only)."""
+    hold: Literal["zoh", "foh"] = "zoh"
+    """Inter-sample behaviour of the input of a continuous model: held (zero-order hold) or
+    linearly interpolated (first-order hold)."""
+    srivc_iterations: Annotated[int, Field(ge=1)] = 30
+    """Largest number of SRIVC iterations before the PEM refinement."""
+    filter_cutoff: Annotated[float, Field(gt=0)] | None = None
+    """SRIVC's initial state-variable filter ``(s + lambda)^n``, lambda in rad/s (None: from
+    a discrete ARX model's poles)."""
+    frf: FrfFitConfig = FrfFitConfig()
+    model: GreyboxConfig | None = None
+    """Grey-box model (``structure: greybox``)."""
     preprocess: PreprocessConfig = PreprocessConfig()
     grid: GridConfig | None = None
     auto: AutoConfig = AutoConfig()
@@ -109,6 +205,8 @@ class IdentifyConfig(StrictModel):
     def _orders_mean_arx(cls, data: Any) -> Any:
         """Orders or a grid given without a structure keep meaning ARX (the old default)."""
         if isinstance(data, dict) and "structure" not in data:
+            if data.get("np") is not None:  # poles of a continuous transfer function
+                return {**data, "structure": "tf"}
             if any(data.get(k) is not None for k in ARX_KEYS):
                 data = {**data, "structure": "arx"}
         return data

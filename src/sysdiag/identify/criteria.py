@@ -28,9 +28,16 @@ def information_criteria(residuals: np.ndarray, n_params: int) -> dict:
     e = np.asarray(residuals, dtype=float)
     if e.ndim == 1:
         e = e[:, None]
-    n, ny = e.shape
+    return sse_criteria(np.sum(e * e, axis=0), e.shape[0], n_params)
+
+
+def sse_criteria(sse, n: int, n_params: int) -> dict:
+    """:func:`information_criteria` from the residual sum of squares per output ``sse`` and
+    the number of residual rows ``n`` (the criteria depend on the residuals only through them).
+    """
+    sse = np.atleast_1d(np.asarray(sse, dtype=float))
+    ny = sse.shape[0]
     d = int(n_params)
-    sse = np.sum(e * e, axis=0)
     v = float(np.sum(sse) / max(n, 1))
     log_v = math.log(v) if v > 0 else -np.inf
     dof = max(n - d / max(ny, 1), 1.0)

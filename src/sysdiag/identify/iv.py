@@ -30,6 +30,7 @@ from sysdiag.identify.arx import (
     arx_residuals,
     assemble_model,
     block_from_theta,
+    equation_errors,
     fit_arx_block,
     resolve_orders,
     stacked_target,
@@ -37,8 +38,12 @@ from sysdiag.identify.arx import (
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.regressors import (
     Record,
+    arx_columns,
     arx_regressor,
     as_records,
+    contiguous_channels,
+    gram_from_products,
+    lag_products,
     max_lag,
     n_columns,
     output_records,
@@ -91,10 +96,10 @@ def _simulate(a, b_polys, nk, u) -> np.ndarray:
     return x
 
 
-def _iv_solve(z: np.ndarray, aug: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """``theta = (Z^T Phi)^-1 Z^T y`` and the ingredients of the covariance."""
-    d = z.shape[1]
-    zphi = z.T @ aug
+def _iv_solve(zphi: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """``theta = (Z^T Phi)^-1 Z^T y`` from ``Z^T [Phi | y]``, the matrix ``Z^T Phi`` and its
+    condition number."""
+    d = zphi.shape[0]
     g = zphi[:, :d]
     cond = np.linalg.cond(g / np.linalg.norm(g, axis=0)) if d else 1.0
     if not np.isfinite(cond) or cond > 1.0 / (np.sqrt(np.finfo(float).eps) * 1e-2):
@@ -105,7 +110,21 @@ def _iv_solve(z: np.ndarray, aug: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
             "input; try lower orders, or select them first (identify.grid)",
         )
     theta = np.linalg.solve(g, zphi[:, d])
-    return theta, g, z.T @ z, cond
+    return theta, g, cond
+
+
+def _iv_products(records: Sequence[Record], x: Sequence[np.ndarray], na, nb, nk, n_start):
+    """``Z^T [Phi | y]`` in one pass over each record's channels ``(y, x, u)`` (lagged
+    products, :func:`~sysdiag.identify.regressors.lag_products`; no regressor matrices): the
+    instruments ``Z`` are the regressor with the simulated output ``x`` in place of ``y``."""
+    ch, lag, sign = arx_columns(na, nb, nk)
+    right = (np.where(ch == 0, 0, ch + 1), lag, sign)  # channel 1 is x: inputs move up one
+    left = (np.where(ch[:-1] == 0, 1, ch[:-1] + 1), lag[:-1], sign[:-1])
+    chans = [contiguous_channels(y, u, xr) for (y, u), xr in zip(records, x, strict=True)]
+    products = lag_products(
+        chans, np.concatenate([left[0], right[0]]), np.concatenate([left[1], right[1]]), n_start
+    )
+    return gram_from_products(products, left, right)
 
 
 def _ar_fit(segments: Sequence[np.ndarray], order: int) -> np.ndarray:
@@ -147,11 +166,8 @@ def iv4_block(records: Sequence[Record], na: int, nb: Sequence[int], nk: Sequenc
     if na == 0:  # a FIR model: least squares is already consistent
         return IVResult(arx.theta, arx.covariance, np.ones(1), arx.sigma2, arx.condition)
     a, bs = _split(arx.theta, na, nb)
-    aug = arx_regressor(records, na, nb, nk, n_start=n0)
-    inst = [(_simulate(a, bs, nk, u), u) for _, u in records]
-    z = arx_regressor(inst, na, nb, nk, n_start=n0, with_target=False)
-    theta, *_ = _iv_solve(z, aug)
-    del aug, z
+    x = [_simulate(a, bs, nk, u) for _, u in records]
+    theta, *_ = _iv_solve(_iv_products(records, x, na, nb, nk, n0))
     a, bs = _split(theta, na, nb)
     n_l = na + int(sum(nb))
     w = []
@@ -172,10 +188,9 @@ def iv4_block(records: Sequence[Record], na: int, nb: Sequence[int], nk: Sequenc
             "each record are dropped)",
             hint="use a longer record or lower orders",
         )
-    aug = arx_regressor(filt, na, nb, nk, n_start=n1)
-    z = arx_regressor(inst, na, nb, nk, n_start=n1, with_target=False)
-    theta, g, _, cond = _iv_solve(z, aug)
-    eps = aug[:, d] - aug[:, :d] @ theta
+    theta, g, cond = _iv_solve(_iv_products(filt, [xf for xf, _ in inst], na, nb, nk, n1))
+    eps, _ = equation_errors(filt, theta, na, nb, nk, n1)
+    z = arx_regressor(inst, na, nb, nk, n_start=n1, with_target=False)  # for the covariance
     sigma2 = float(eps @ eps) / max(eps.shape[0] - d, 1)
     rows = [max(y.shape[0] - n1, 0) for y, _ in records]
     cov = _iv_covariance(z, eps, g, rows, COLOUR_ORDER_FACTOR * n_l)
@@ -284,7 +299,8 @@ def fit_iv(datas: IOData | list[IOData], cfg: IdentifyConfig) -> Model:
         recs = output_records(records, i)
         res = iv4_block(recs, na, nb, nk)
         a, bs = _split(res.theta, na, nb)
-        resid.append(arx_residuals(recs, a, bs, nk, n0))
+        e = arx_residuals(recs, a, bs, nk, n0)
+        resid.append(float(e @ e))
         targets.append(stacked_target(recs, n0))
         blocks.append(block_from_theta(res.theta, na, nb, nk))
         results.append(res)
@@ -295,7 +311,7 @@ def fit_iv(datas: IOData | list[IOData], cfg: IdentifyConfig) -> Model:
         "orders": {"na": na, "nb": nb, "nk": nk},
         "n_records": len(records),
         "n_samples": int(sum(r.n_samples for r in records)),
-        "n_used": int(resid[0].shape[0]),
+        "n_used": int(targets[0].shape[0]),
         "first_sample": n0,
         "prefilter": [r.prefilter.tolist() for r in results],
         "prefiltered_variance": [r.sigma2 for r in results],

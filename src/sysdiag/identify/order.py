@@ -1,7 +1,9 @@
 """ARX order and delay selection: a grid of models scored by information criteria or validation.
 
-For each delay candidate the regressor of the largest orders is triangularised once and every
-smaller ``(na, nb)`` is solved from that factor (:func:`sysdiag.identify.arx.arx_qr_grid`). All
+For each delay candidate the triangular factor of the regressor of the largest orders is formed
+once (one compiled Gram pass and a Cholesky factor, or the streamed QR when that is
+ill-conditioned: :func:`sysdiag.identify.arx.arx_factor`) and every smaller ``(na, nb)`` is
+solved from that factor (:func:`sysdiag.identify.arx.arx_qr_grid`). All
 candidates use the same estimation rows (the maximal lag of the whole grid is dropped from each
 record), so their losses and criteria are comparable.
 """

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from sysdiag.data import IOData, check_records, data_digest
 from sysdiag.errors import InputDataError
 from sysdiag.identify.config import IdentifyConfig
-from sysdiag.identify.preprocess import preprocess
+from sysdiag.identify.preprocess import estimation_residual_mean, preprocess_records
 from sysdiag.model.types import Model
 
 if TYPE_CHECKING:
@@ -108,6 +108,22 @@ def _order_grid(
     return FitResult(model, grid=rows)
 
 
+def _tf(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
+) -> FitResult:
+    from sysdiag.identify.continuous.srivc import fit_tf
+
+    return FitResult(fit_tf(records, cfg, progress=progress))
+
+
+def _greybox(
+    records: list[IOData], cfg: IdentifyConfig, progress: ProgressFn | None, threads: int | None
+) -> FitResult:
+    from sysdiag.identify.greybox.model import fit_greybox
+
+    return FitResult(fit_greybox(records, cfg, progress=progress))
+
+
 #: The estimator of every structure (``cfg.grid`` set: order selection instead).
 ESTIMATORS: dict[str, Estimator] = {
     "arx": _arx,
@@ -120,6 +136,8 @@ ESTIMATORS: dict[str, Estimator] = {
     "moesp": _subspace,
     "rls": _recursive,
     "auto": _auto,
+    "tf": _tf,
+    "greybox": _greybox,
 }
 
 
@@ -147,9 +165,9 @@ def fit(
     Returns
     -------
     FitResult
-        The model (``preprocessing``, ``info["n_records"]`` and ``info["data_sha256"]``
-        recorded), with the order-selection table or the recursive trajectory when the
-        estimation made one.
+        The model (``preprocessing``, ``offsets``, ``info["n_records"]`` and
+        ``info["data_sha256"]`` recorded), with the order-selection table or the recursive
+        trajectory when the estimation made one.
 
     Raises
     ------
@@ -159,11 +177,7 @@ def fit(
     """
     records = datas if isinstance(datas, list) else [datas]
     _check_compatible(records)
-    processed, steps = [], []
-    for rec in records:
-        out, step = preprocess(rec, cfg.preprocess)
-        processed.append(out)
-        steps.append(step)
+    processed, steps, offsets = preprocess_records(records, cfg.preprocess)
     estimator = _order_grid if cfg.grid is not None else ESTIMATORS.get(cfg.structure)
     if estimator is None:  # pragma: no cover - the config schema restricts structure
         raise InputDataError(f"unknown structure {cfg.structure!r}")
@@ -177,6 +191,8 @@ def fit(
             result = estimator(processed, cfg, progress, threads)
     model = result.model
     model.preprocessing = {"steps": steps[0] if len(steps) == 1 else steps}
+    model.offsets = offsets
+    model.fit["residual_mean"] = estimation_residual_mean(model, processed)
     model.info.setdefault("n_records", len(records))
     model.info["data_sha256"] = [data_digest(r) for r in records]
     return result

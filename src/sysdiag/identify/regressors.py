@@ -8,7 +8,10 @@ so that ``y(t) = phi(t) theta + e(t)`` with ``theta = [a_1..a_na, b_1 (input 1),
 Each record contributes the rows ``t = n_start .. N_r - 1`` (``n_start`` at least the maximal
 lag, so that no row reaches before the start of its record); rows of several records are stacked
 and never mix samples of two records. Matrices are built column by column from slices (no loop
-over samples) into Fortran-ordered float64 arrays, ready for an in-place LAPACK QR.
+over samples) into Fortran-ordered float64 arrays, ready for an in-place LAPACK QR. The Gram
+matrices of the same columns (:func:`arx_gram`, and any cross-Gram of lagged columns through
+:func:`lag_products` and :func:`gram_from_products`) come from one pass over the channels
+without building the matrix (:mod:`sysdiag.identify.kernels`).
 
 The module also diagnoses why a regressor cannot be used: too few samples, non-finite data, or
 rank deficiency (an input not persistently exciting of the order the model needs).
@@ -389,3 +392,120 @@ def diagnose_rank(records, na, nb, nk, n_start, r, names: Sequence[str]) -> None
         hint="lower the orders (noise-free data of a lower-order system), or remove inputs "
         "that duplicate each other",
     )
+
+
+# --------------------------------------------------------------------------- Gram matrices
+
+
+def arx_columns(na: int, nb: Sequence[int], nk: Sequence[int]) -> tuple[np.ndarray, ...]:
+    """Channel, lag and sign of each column of ``[Phi | y]`` (channel 0 the output, ``j + 1``
+    input ``j``): ``-y(t-1) .. -y(t-na)``, ``u_j(t-nk_j) ..``, then ``y(t)``.
+
+    Returns
+    -------
+    ch, lag : ndarray of int, shape (d + 1,)
+    sign : ndarray of float, shape (d + 1,)
+    """
+    ch = [0] * na
+    lag = list(range(1, na + 1))
+    sign = [-1.0] * na
+    for j, (b, k) in enumerate(zip(nb, nk, strict=True)):
+        ch += [j + 1] * b
+        lag += list(range(k, k + b))
+        sign += [1.0] * b
+    return (
+        np.array([*ch, 0], dtype=np.int64),
+        np.array([*lag, 0], dtype=np.int64),
+        np.array([*sign, 1.0]),
+    )
+
+
+def lag_products(
+    channel_records: Sequence[tuple[np.ndarray, ...]],
+    ch: np.ndarray,
+    lag: np.ndarray,
+    n_start: int,
+    jit: bool | None = None,
+) -> np.ndarray:
+    """Lagged cross-products ``P[a, b, l1, l2] = sum_t x_a(t - l1) x_b(t - l2)`` summed over
+    the records (rows ``n_start <= t < N_r`` of each), for the lags the columns use.
+
+    Parameters
+    ----------
+    channel_records : sequence of tuple of ndarray
+        Per record the channels, each (N_r,).
+    ch, lag : ndarray of int
+        Channel and lag of every column that a Gram matrix will be assembled from
+        (:func:`gram_from_products`).
+    n_start : int
+        First row of each record, at least ``max(lag)``.
+    jit : bool, optional
+        Compiled kernel; default :func:`sysdiag.identify.kernels.use_jit`.
+
+    Returns
+    -------
+    ndarray, shape (nc, nc, L, L)
+    """
+    from sysdiag.identify.kernels import block_size, kernel, use_jit
+
+    jit = use_jit(jit, sum(chans[0].shape[0] for chans in channel_records))
+    nc = len(channel_records[0])
+    lo = np.full(nc, np.iinfo(np.int64).max // 2, dtype=np.int64)
+    hi = np.full(nc, -1, dtype=np.int64)
+    np.minimum.at(lo, ch, lag)
+    np.maximum.at(hi, ch, lag)
+    size = int(lag.max()) + 1 if lag.size else 1
+    total = np.zeros((nc, nc, size, size))
+    run = kernel("lag_products", jit)
+    for chans in channel_records:
+        n = chans[0].shape[0]
+        if n <= n_start:
+            continue
+        out = np.zeros_like(total)
+        run(tuple(chans), lo, hi, int(n_start), n, block_size(jit, n), out)
+        total += out
+    return total
+
+
+def gram_from_products(products: np.ndarray, left, right) -> np.ndarray:
+    """``sum_t z(t) phi(t)^T`` for the column sets ``left = (ch, lag, sign)`` and ``right``."""
+    (c1, l1, s1), (c2, l2, s2) = left, right
+    g = products[c1[:, None], c2[None, :], l1[:, None], l2[None, :]]
+    return g * (s1[:, None] * s2[None, :])
+
+
+def contiguous_channels(y: np.ndarray, u: np.ndarray, *more: np.ndarray) -> tuple:
+    """``(y, [more...], u_1, .., u_nu)`` as contiguous float64 arrays (views when possible)."""
+    cols = [y, *more, *(u[:, j] for j in range(u.shape[1]))]
+    return tuple(np.ascontiguousarray(c, dtype=np.float64) for c in cols)
+
+
+def arx_gram(
+    records: Sequence[Record],
+    na: int,
+    nb: Sequence[int],
+    nk: Sequence[int],
+    n_start: int,
+    jit: bool | None = None,
+) -> np.ndarray:
+    """Gram matrix ``[Phi | y]^T [Phi | y]`` of the stacked ARX regressor, in one pass over
+    each record's channels (:func:`lag_products`; no regressor matrix).
+
+    Parameters
+    ----------
+    records : sequence of (y, u)
+        Per record the output (N,) and inputs (N, nu).
+    na, nb, nk
+        Orders as in :func:`arx_regressor`.
+    n_start : int
+        First sample of each record (at least :func:`max_lag`).
+    jit : bool, optional
+        Compiled kernel (default when numba is importable).
+
+    Returns
+    -------
+    ndarray, shape (d + 1, d + 1)
+    """
+    cols = arx_columns(na, nb, nk)
+    chans = [contiguous_channels(y, u) for y, u in records]
+    return gram_from_products(lag_products(chans, cols[0], cols[1], n_start, jit), cols, cols)

@@ -37,6 +37,14 @@ Initial state (``initial_state``)
     Filters from rest and the transient dropped: ``discard_samples`` samples, or when that
     is 0 the samples until the slowest free response has decayed by ``DISCARD_DECAY``.
 
+Offsets
+-------
+A model with offsets (``Model.offsets``, the estimation data's means) describes the deviations
+from its operating point ``(u0, y0)``: every function here takes the record as measured,
+simulates and predicts ``y0 + G (u - u0)`` and filters ``y - y0``, so that another record is
+judged against the model's levels (a record whose output level moved shows it in the errors).
+Use :meth:`Model.without_offsets` for data whose levels were removed otherwise.
+
 In every mode ``discard_samples`` (when positive) is also the least number of samples dropped.
 :func:`predict` and :func:`residuals` return full-length arrays with NaN at the samples they do
 not predict; :func:`simulate` returns the whole free run and :func:`evaluation_start` says
@@ -85,7 +93,7 @@ def simulate(
     Parameters
     ----------
     model : Model
-        Polynomial or state-space model.
+        Polynomial or state-space model (its offsets applied, see the module docstring).
     u : ndarray, shape (N, nu), or IOData
         Input; an IOData also supplies ``y``.
     y : ndarray, shape (N, ny), optional
@@ -97,7 +105,8 @@ def simulate(
     Returns
     -------
     ndarray, shape (N, ny)
-        ``sum_j B_j / (A F_j) q^-nk_j u_j`` per output, or ``C x + D u`` of the state space.
+        ``y0 + sum_j B_j / (A F_j) q^-nk_j (u_j - u0_j)`` per output, or ``y0 + C x + D (u -
+        u0)`` of the state space (``u0, y0`` the model's offsets).
 
     Raises
     ------
@@ -107,24 +116,25 @@ def simulate(
     if isinstance(u, IOData):
         y = u.y if y is None else y
         u = u.u
-    u = _check_input(model, u)
+    u0, y0 = model.offset_arrays()
+    u = _check_input(model, u) - u0
     _check_mode(initial_state)
     if initial_state == "estimate":
         if y is None:
             raise InputDataError("initial_state 'estimate' needs the measured output")
-        y = _check_output(model, y, u.shape[0])
+        y = _check_output(model, y, u.shape[0]) - y0
     if model.ss is not None:
         ss = model.ss
         y_sim = simulate_discrete_ss(ss.A, ss.B, ss.C, ss.D, u)[0]
         if initial_state == "estimate":
             y_sim += _ss_free_fit(ss.A, ss.C, y - y_sim)
-        return y_sim
+        return y_sim + y0
     out = np.empty((u.shape[0], model.n_outputs))
     for i, block in enumerate(model.poly):
         out[:, i] = simulate_block(block, u)
         if initial_state == "estimate":
             out[:, i] += _free_fit(_sim_terms(block), y[:, i] - out[:, i])
-    return out
+    return out + y0
 
 
 def residuals(
@@ -460,5 +470,7 @@ def _check_output(model: Model, y, n: int) -> np.ndarray:
 
 
 def _check_data(model: Model, data: IOData) -> tuple[np.ndarray, np.ndarray]:
+    """The record's input and output as deviations from the model's offsets."""
+    u0, y0 = model.offset_arrays()
     u = _check_input(model, data.u)
-    return u, _check_output(model, data.y, u.shape[0])
+    return u - u0, _check_output(model, data.y, u.shape[0]) - y0

@@ -204,3 +204,15 @@ def fit_initial_state(a: np.ndarray, c: np.ndarray, target: np.ndarray):
         ca = ca @ a
     basis = basis.reshape(nw * ny, n)
     return np.linalg.lstsq(basis, target[:nw].ravel(), rcond=None)[0], basis
+
+
+def state_space_response(a, b, c, d, z: np.ndarray) -> np.ndarray:
+    """``C (z I - A)^-1 B + D`` at every ``z``, shape ``(n, ny, nu)``."""
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    nx = a.shape[0]
+    d = np.asarray(d, dtype=float)
+    if nx == 0:
+        return np.broadcast_to(d.astype(complex), (z.shape[0], *d.shape)).copy()
+    m = z[:, None, None] * np.eye(nx) - a
+    x = np.linalg.solve(m, np.broadcast_to(np.asarray(b, dtype=complex), (z.shape[0], *b.shape)))
+    return np.asarray(c, dtype=float) @ x + d

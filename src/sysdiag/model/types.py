@@ -302,6 +302,12 @@ class Model:
         Loss, AIC, AICc, BIC, FPE, fit percent, number of samples ...
     preprocessing : dict
         What was done to the data before estimation (mean removal, detrend, prefilter ...).
+    offsets : dict, optional
+        The operating point the model's dynamics are about: ``{"u": [...], "y": [...]}``, one
+        level per input and output (the estimation data's means when ``identify.preprocess.
+        remove_mean`` removed them). The model maps ``u - u0`` to ``y - y0``; simulation and
+        prediction (:mod:`sysdiag.model.simulate`) apply them. None: none recorded (a model
+        written before offsets existed, or by hand), the same as zeros.
     info : dict
         Estimator details: method, iterations, convergence, data sha256 ...
     """
@@ -317,6 +323,10 @@ class Model:
     fit: dict = field(default_factory=dict)
     preprocessing: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    offsets: dict | None = None
+    continuous: Any = None
+    """:class:`sysdiag.model.continuous.ContinuousModel` of a continuous-time estimate (``tf``,
+    ``greybox``): the s-domain model whose exact discretisation ``poly`` or ``ss`` holds."""
 
     def __post_init__(self):
         if (self.poly is None) == (self.ss is None):
@@ -324,6 +334,50 @@ class Model:
         self.noise_variance = np.asarray(self.noise_variance, dtype=float)
         if self.covariance is not None:
             self.covariance = np.asarray(self.covariance, dtype=float)
+        if self.offsets is not None:
+            self.offsets = {
+                key: [float(v) for v in np.atleast_1d(np.asarray(self.offsets[key], dtype=float))]
+                for key in ("u", "y")
+            }
+            if len(self.offsets["u"]) != self.n_inputs or len(self.offsets["y"]) != self.n_outputs:
+                raise ValueError(
+                    f"offsets need {self.n_inputs} input and {self.n_outputs} output level(s), "
+                    f"got {len(self.offsets['u'])} and {len(self.offsets['y'])}"
+                )
+
+    def offset_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The operating point ``(u0, y0)`` as arrays of shape ``(nu,)`` and ``(ny,)`` (zeros
+        when the model records none)."""
+        if self.offsets is None:
+            return np.zeros(self.n_inputs), np.zeros(self.n_outputs)
+        return np.asarray(self.offsets["u"], dtype=float), np.asarray(self.offsets["y"], float)
+
+    @property
+    def has_offsets(self) -> bool:
+        """Whether any recorded offset is nonzero."""
+        u0, y0 = self.offset_arrays()
+        return bool(np.any(u0 != 0) or np.any(y0 != 0))
+
+    def dc_gain(self) -> np.ndarray:
+        """Steady-state gain ``G(1)`` of the deterministic part, shape ``(ny, nu)`` (``inf``
+        where a transfer integrates)."""
+        out = np.empty((self.n_outputs, self.n_inputs))
+        for i in range(self.n_outputs):
+            for j in range(self.n_inputs):
+                num, den = self.transfer(i, j)
+                d = float(np.sum(den))
+                out[i, j] = (
+                    float(np.sum(num)) / d if abs(d) > 1e-12 * np.sum(np.abs(den)) else np.inf
+                )
+        return out
+
+    def without_offsets(self) -> Model:
+        """A shallow copy whose offsets are zero: the model of the deviations ``u - u0`` to
+        ``y - y0`` (for data whose levels were removed otherwise)."""
+        from dataclasses import replace
+
+        u0, y0 = self.offset_arrays()
+        return replace(self, offsets={"u": np.zeros_like(u0), "y": np.zeros_like(y0)})
 
     @property
     def n_inputs(self) -> int:
@@ -350,6 +404,9 @@ class Model:
         a state-space model gives its state dimension (``N4SID nx=4``).
         """
         name = self.structure.upper()
+        if self.continuous is not None and self.continuous.kind == "tf":
+            cm = self.continuous
+            return f"{name} np={cm.n_poles} nz={cm.n_zeros}" + (" +delay" if cm.has_delay else "")
         if self.poly is None:
             return f"{name} nx={int(self.ss.A.shape[0])}"
         labels = [b.poly_orders.label() for b in self.poly]
@@ -440,6 +497,7 @@ class Model:
             "channel_pairs": self.poles_zeros(),
             "fit": self.fit,
             "preprocessing": self.preprocessing,
+            "offsets": self.offsets,
             "info": self.info,
             # An iterative estimator's outcome (PEM); closed-form ones converge in 0 iterations.
             "converged": bool(self.info.get("converged", True)),
@@ -451,6 +509,8 @@ class Model:
         else:
             d["state_space"] = self.ss.to_dict()
             d["orders"] = {"nx": int(self.ss.A.shape[0])}
+        if self.continuous is not None:
+            d["continuous"] = self.continuous.to_dict()
         return d
 
     @classmethod
@@ -474,11 +534,21 @@ class Model:
                 fit=d.get("fit") or {},
                 preprocessing=d.get("preprocessing") or {},
                 info=d.get("info") or {},
+                offsets=d.get("offsets"),  # absent in artifacts written before offsets
+                continuous=_continuous_from(d.get("continuous")),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InputDataError(
                 f"{source}: malformed model ({type(exc).__name__}: {exc})"
             ) from exc
+
+
+def _continuous_from(d: dict | None):
+    if d is None:
+        return None
+    from sysdiag.model.continuous import ContinuousModel
+
+    return ContinuousModel.from_dict(d)
 
 
 def _pairs(values: np.ndarray) -> list[list[float]]:

@@ -37,12 +37,10 @@ import numpy as np
 from sysdiag.artifacts.atomic import (
     check_output_path,
     check_plot_folder,
-    text_writer,
     write_all,
 )
 from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
-from sysdiag.artifacts.frf_io import check_frf_path, format_frf_csv
 from sysdiag.artifacts.model_io import read_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.data import IOData, check_channels, format_ts_pair, same_ts
@@ -86,6 +84,15 @@ def data_estimate(
 ) -> FrequencyResponse:
     """The configured non-parametric estimate from the datasets (averaged together); the
     default segment length or lag resolves the half-power bandwidths ``bandwidths_hz``."""
+    if bcfg.method == "impact":
+        from sysdiag.frequency.impact import impact_response
+
+        if len(datas) != 1:
+            raise ConfigError(
+                f"the impact method reads the hits of one dataset, got {len(datas)}",
+                hint="give one --data with all the hits",
+            )
+        return impact_response(datas[0], bcfg.impact, bcfg.impact_estimator)[0]
     if bcfg.method == "periodic":
         if bcfg.period_samples is None:
             raise ConfigError(
@@ -248,7 +255,9 @@ def _pair_summary(model, fr, dfr, i, j, bands, reason) -> dict:
 
 
 def _checked_outputs(out_path, data_given: bool, plot_dir, plot_format: str) -> None:
-    check_frf_path(out_path)
+    from sysdiag.pipeline.impact import check_frf_output
+
+    check_frf_output(out_path)
     if data_given:
         check_output_path(data_path_for(out_path))
     if plot_dir is not None:
@@ -275,6 +284,7 @@ def run_bode(
     plot_dir: str | os.PathLike | None = None,
     plot_format: str = "png",
     require_coherence: bool = False,
+    form: str | None = None,
 ) -> dict:
     """Compute the model's (and the data's) frequency response and write the artifacts.
 
@@ -294,6 +304,9 @@ def run_bode(
         File format of the plots, one of :data:`PLOT_FORMATS`.
     require_coherence : bool
         Raise instead of warning when a pair's output has no coherent band.
+    form : str, optional
+        Receptance, mobility or accelerance for the files and plots
+        (:func:`sysdiag.frequency.forms.convert_form`); the summary stays in the model's form.
 
     Returns
     -------
@@ -349,7 +362,9 @@ def run_bode(
                 warnings.append(f"{key}: {note}")
     inputs = [model_path, *data_paths]
     envelope = make_envelope("frf", inputs, {"bode": dump_section(bcfg)}, seed=bcfg.seed)
-    files = _write_outputs(out_path, fr, dfr, envelope, plots, model, bands_of, bcfg)
+    files = _write_outputs(
+        out_path, *_in_form(form, fr, dfr), envelope, plots, model, bands_of, bcfg
+    )
     summary = {
         "model": Path(model_path).as_posix(),
         "structure": model.structure,
@@ -375,14 +390,23 @@ def run_bode(
     }
 
 
+def _in_form(form, fr, dfr):
+    """The model's and the data's responses in ``form`` (unchanged for None)."""
+    if form is None:
+        return fr, dfr
+    from sysdiag.frequency.forms import convert_form
+
+    return convert_form(fr, form), None if dfr is None else convert_form(dfr, form)
+
+
 def _write_outputs(out_path, fr, dfr, envelope, plots, model, bands_of, bcfg) -> dict:
     """Write the frf artifact(s) and the plots, all of them or none (:func:`write_all`)."""
+    from sysdiag.pipeline.impact import frf_writer
+
     data_path = data_path_for(out_path) if dfr is not None else None
-    outputs = [(out_path, text_writer(format_frf_csv(fr, envelope, "model", _name(data_path))))]
+    outputs = [(out_path, frf_writer(fr, envelope, out_path, "model", _name(data_path)))]
     if dfr is not None:
-        outputs.append(
-            (data_path, text_writer(format_frf_csv(dfr, envelope, "data", _name(out_path))))
-        )
+        outputs.append((data_path, frf_writer(dfr, envelope, data_path, "data", _name(out_path))))
     for i, j, path in plots:
         fmt = path.suffix.removeprefix(".")
         render = partial(

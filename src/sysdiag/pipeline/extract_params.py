@@ -76,6 +76,11 @@ def read_input(path: str | os.PathLike) -> tuple[str, object, dict]:
         from sysdiag.artifacts.model_io import read_model
 
         return "model", *read_model(p)  # refuses other kinds by their envelope
+    from sysdiag.artifacts.uff_io import is_uff_path, read_frf_uff
+
+    if is_uff_path(p):
+        fr, _ = read_frf_uff(p)
+        return "frf", fr, {}
     if p.suffix.lower() in CSV_SUFFIXES:
         from sysdiag.artifacts.frf_io import CSV_MAGIC, read_frf
 
@@ -183,6 +188,12 @@ def _frf_result(fr, ep, path, cfg) -> dict:
 
     if not (ep.output < fr.n_outputs and ep.input < fr.n_inputs):
         raise InputDataError(f"{path}: channel pair y{ep.output + 1}/u{ep.input + 1} not in frf")
+    from sysdiag.frequency.forms import FORM_QUANTITY
+
+    form = fr.info.get("form")
+    if ep.template == "sdof" and ep.quantity is None and form in FORM_QUANTITY:
+        # a converted or UFF frf says its form; its output names may not
+        ep = ep.model_copy(update={"quantity": FORM_QUANTITY[form]})
     band, band_from = frf_band(fr, ep, path)
     sel = (fr.freq_hz >= band[0]) & (fr.freq_hz <= band[1])
     res: dict = {"band": {"band_hz": list(band), "from": band_from}}
@@ -213,8 +224,17 @@ def _frf_result(fr, ep, path, cfg) -> dict:
             f"{band[0]:g}-{band[1]:g} Hz",
             hint="widen the band, raise extract_params.orders, or check the frf's coherence",
         )
+    from sysdiag.frequency.impact import correct_selected_modes
+    from sysdiag.modal.mac import auto_mac, mac_table, shapes_from_lscf
+
+    # an impact estimate's exponential window added damping: take it off the modes
+    lscf.selected = correct_selected_modes(lscf.selected, fr.info.get("exp_window_tau_s"))
     res["primary"] = lscf_parameters(lscf)
     res["lscf"] = {k: v for k, v in lscf.to_dict().items() if k != "poles"}
+    if fr.n_outputs * fr.n_inputs > 1:
+        labels = [f"{m['freq_hz']:.4g} Hz" for m in lscf.selected]
+        table = mac_table(auto_mac(shapes_from_lscf(lscf.selected)), labels, labels)
+        res["mac"] = {**table, "title": "AutoMAC of the LSCF mode shapes"}
     res["chart"] = stabilization_chart_data(lscf)
     if fr.ts:
         res["truth_modal"] = plant_modal(
@@ -277,10 +297,12 @@ def _plots(res: dict, plot_dir: Path | None, stem: str) -> list[tuple[Path, obje
     if plot_dir is None:
         return []
     from sysdiag.plotting import modal as pm
+    from sysdiag.plotting.mac import plot_mac
 
     specs = (
         ("pole_zero", "pole_zero", pm.plot_pole_zero),
         ("chart", "stabilization", pm.plot_stabilization),
+        ("mac", "mac", plot_mac),
     )
     return [
         (plot_dir / f"{stem}_{name}.png", partial(draw, res[key], fmt="png"))
@@ -296,7 +318,7 @@ def _payload(res: dict, kind: str, path, ep, cfg) -> dict:
         "template": ep.template,
         **{k: v for k, v in primary.to_dict().items() if k != "template"},
     }
-    for key in ("quantity", "modal", "lscf", "band"):
+    for key in ("quantity", "modal", "lscf", "band", "mac"):
         if key in res:
             payload[key] = res[key]
     if ep.template == "sdof":

@@ -84,6 +84,25 @@ def run_identify(
         icfg = icfg.model_copy(update={"structure": "arx"})
     if grid and icfg.grid is None:
         icfg = icfg.model_copy(update={"grid": default_grid(icfg.structure)})
+    threads = max(1, int(threads))
+    from sysdiag.artifacts.frf_table import frf_kind
+
+    if any(frf_kind(p) is not None for p in data_paths):
+        result, delays = _fit_frf(cfg, icfg, data_paths), None
+    else:
+        result, delays, icfg = _fit_records(icfg, data_paths, estimate_delays, progress, threads)
+    model = result.model
+    _check_converged(model, icfg.allow_unconverged)
+    model.info["blas_threads"] = threads  # what every structure's estimator ran with
+    if delays is not None:
+        model.info["estimated_delays"] = delays
+    section = {"system": dump_section(cfg.system), "identify": dump_section(icfg)}
+    return _write_all(
+        model, result, section, config_path, data_paths, out_path, export_path, trajectory_path
+    )
+
+
+def _fit_records(icfg, data_paths, estimate_delays, progress, threads):
     datas = [read_dataset(p) for p in data_paths]
     delays = None
     if estimate_delays:
@@ -91,14 +110,48 @@ def run_identify(
 
         delays = [estimate_delay(datas, input=j) for j in range(datas[0].u.shape[1])]
         icfg = icfg.model_copy(update={"nk": delays[0] if len(delays) == 1 else delays})
-    threads = max(1, int(threads))
-    result = fit(datas, icfg, progress=progress, threads=threads)
-    model = result.model
-    _check_converged(model, icfg.allow_unconverged)
-    model.info["blas_threads"] = threads  # what every structure's estimator ran with
-    if delays is not None:
-        model.info["estimated_delays"] = delays
-    section = {"system": dump_section(cfg.system), "identify": dump_section(icfg)}
+    return fit(datas, icfg, progress=progress, threads=threads), delays, icfg
+
+
+def _fit_frf(cfg, icfg, data_paths):
+    """A model fitted to a frequency response (frf CSV, UFF58 or a plain table)."""
+    from sysdiag.artifacts.frf_table import read_any_frf
+    from sysdiag.errors import InputDataError
+    from sysdiag.identify.frf_fit import fit_frf
+    from sysdiag.identify.registry import FitResult
+
+    if len(data_paths) != 1:
+        raise InputDataError(
+            f"identify fits one frequency response at a time, got {len(data_paths)} files"
+        )
+    system = cfg.system
+    names = None
+    if len(system.inputs) == 1 and len(system.outputs) == 1:
+        names = (
+            [system.inputs[0].to_channel("input").column],
+            [system.outputs[0].to_channel("output").column],
+        )
+    fr = read_any_frf(data_paths[0], *(names or (None, None)))
+    inputs = _channels(fr.inputs, system.inputs, "input")
+    outputs = _channels(fr.outputs, system.outputs, "output")
+    model = fit_frf(fr, icfg, inputs, outputs, ts=fr.ts or system.ts)
+    model.preprocessing = {"steps": []}
+    model.info["source"] = "frf"
+    return FitResult(model)
+
+
+def _channels(columns, specs, role):
+    from sysdiag.data import Channel
+
+    by_column = {s.to_channel(role).column: s.to_channel(role) for s in specs}
+    if len(specs) == len(columns) and not all(c in by_column for c in columns):
+        return [s.to_channel(role) for s in specs]
+    return [by_column.get(c, Channel(c, "", "other", role)) for c in columns]
+
+
+def _write_all(
+    model, result, section, config_path, data_paths, out_path, export_path, trajectory_path
+) -> dict:
     inputs = [config_path, *data_paths]
     envelope = make_envelope("model", inputs, section)
     written: list = []

@@ -6,9 +6,12 @@ artifact (and plots) out.
   record's arrays, ``info.data_sha256``) is recognised as such and used in that role (its
   residuals for the residual tests, its fit reported but not counted as cross-validation).
   At least one dataset must remain for validation.
-* The preprocessing the model records in its envelope (``identify.preprocess``: mean or trend
-  removal, prefilter, decimation) is applied to every dataset, each with its own statistics, as
-  MATLAB users do with ``detrend`` before ``compare`` and ``resid``; the artifact lists it.
+* The preprocessing the model records in its envelope (``identify.preprocess``: decimation,
+  prefilter, trend) is applied to every dataset, and their levels are handled by
+  ``validate.offsets`` (:func:`sysdiag.identify.preprocess.prepare_record`): by default the
+  model's own offsets (the estimation data's means), or each record's own means (``record``,
+  as MATLAB users do with ``detrend`` before ``compare``), or none. The artifact lists the
+  preprocessing and the offsets applied.
 * The artifact: the envelope (kind ``validation``, the config, model and data files with their
   sha256, the resolved ``validate`` section) and :meth:`ValidationReport.to_dict`, as
   deterministic JSON written atomically. Plots (PNG) go to ``plot_dir``, written atomically.
@@ -30,7 +33,7 @@ from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.artifacts.model_io import read_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
-from sysdiag.data import IOData, data_digest
+from sysdiag.data import data_digest
 from sysdiag.errors import InputDataError
 from sysdiag.validation.validate import ValidationReport, validate
 
@@ -80,20 +83,21 @@ def run_validate(
     names = [Path(p).stem for p in data_paths]
     est, est_name, datas, names = _split_estimation(model, datas, names, estimation_path)
     steps = _preprocess_config(model_envelope)
-    if steps is not None:
-        datas = [_preprocess(d, steps) for d in datas]
-        est = _preprocess(est, steps) if est is not None else None
     vcfg = cfg.validate_
+    view, datas, est, offsets = _prepare(model, datas, names, est, est_name, steps, vcfg.offsets)
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):  # small matrices only
-        report = validate(model, datas, vcfg, est, names, est_name or "estimation")
+        report = validate(view, datas, vcfg, est, names, est_name or "estimation")
+    if offsets["note"]:
+        report.notes.append(offsets["note"])
     section = {"validate": dump_section(vcfg)}
     inputs = [config_path, model_path, *data_paths, estimation_path]
     payload = {
         "envelope": make_envelope("validation", inputs, section),
         "model_path": Path(model_path).as_posix(),
-        "preprocessing": dump_section(steps) if steps is not None else None,
+        "preprocessing": dump_section(steps),
+        "offsets": offsets,
         **report.to_dict(),
     }
     write_text_atomic(out, dumps(payload))
@@ -139,21 +143,37 @@ def _split_estimation(model, datas, names, estimation_path):
 
 
 def _preprocess_config(envelope: dict):
+    """The model's ``identify.preprocess`` (none recorded: no preprocessing)."""
     from sysdiag.identify.config import PreprocessConfig
+    from sysdiag.identify.preprocess import NO_PREPROCESSING
 
     raw = ((envelope.get("config") or {}).get("identify") or {}).get("preprocess")
-    if not raw:
-        return None
-    steps = PreprocessConfig.model_validate(raw)
-    if steps == PreprocessConfig():
-        return None
-    return steps
+    return PreprocessConfig.model_validate(raw) if raw else NO_PREPROCESSING
 
 
-def _preprocess(data: IOData, steps) -> IOData:
-    from sysdiag.identify.preprocess import preprocess
+def _prepare(model, datas, names, est, est_name, steps, mode):
+    """The records prepared for the model (:func:`~sysdiag.identify.preprocess.prepare_record`),
+    the model to use on them, and the ``offsets`` block of the artifact."""
+    from sysdiag.identify.preprocess import prepare_record
 
-    return preprocess(data, steps)[0]
+    view, removed, info = model, {}, {"mode": mode, "note": None}
+    ready = []
+    for name, d in [*zip(names, datas, strict=True), (est_name, est)]:
+        if d is None:
+            continue
+        view, d, info = prepare_record(model, d, steps, mode)
+        ready.append(d)
+        if info["mode"] == "record":
+            removed[name] = {"u": info["u"], "y": info["y"]}
+    est = ready.pop() if est is not None else None
+    block = {
+        "mode": info["mode"],
+        "requested": mode,
+        "model": model.offsets,
+        "record_means_removed": removed or None,
+        "note": info["note"],
+    }
+    return view, ready, est, block
 
 
 __all__ = ["ValidationReport", "run_validate"]

@@ -55,7 +55,12 @@ TRMS_PLANT = {"type": "polynomial", "ts": 0.2, "A": [1.0, -3.0077, 3.5001, -1.80
               "B": [0.0097, -0.0086, 0.006, 0.0284], "C": [1.0, 0.5], "nk": 1}  # fmt: skip
 TRMS_NOISE = {"snr_db": 20.0, "use_model": True}
 TRMS_PRBS = {"type": "prbs", "bandwidth": 5.0, "amplitude": 0.2}
-TRMS_IDENTIFY = IdentifyConfig(structure="armax", na=4, nb=4, nc=1, nk=1)
+#: Without mean removal: the simulated records start at rest at zero level, which a baseline of
+#: the absolute signals knows exactly; with the default mean removal the 300-sample baseline's
+#: level error starts every record with a small transient (CUSUM false alarms 5 in 200 runs
+#: instead of 1 measured).
+TRMS_IDENTIFY = IdentifyConfig(structure="armax", na=4, nb=4, nc=1, nk=1,
+                               preprocess={"remove_mean": False})  # fmt: skip
 TRMS_CHANNELS = ([Channel("main_rotor", "V", "voltage", "input")],
                  [Channel("pitch", "rad", "angle", "output")])  # fmt: skip
 TRMS_FAULT = [{"kind": "actuator_gain", "change": -0.05, "at": 0}]

@@ -48,7 +48,15 @@ class ValidateConfig(StrictModel):
     horizon: Annotated[int, Field(ge=1)] = 1
     """k of the k-step-ahead prediction fit."""
     initial_state: Literal["estimate", "zero", "discard"] = "estimate"
+    """Initial state of the simulation and prediction the tests and the fit use
+    (:mod:`sysdiag.model.simulate`). Whatever it is, the free-run RMS and fit from a zero
+    initial state with the transient discarded (the benchmark protocol) are reported beside
+    it (:func:`sysdiag.validation.signals.fit_metrics`)."""
     discard_samples: Annotated[int, Field(ge=0)] = 0
+    offsets: Literal["model", "record", "none"] = "model"
+    """Levels of the validation records: ``model`` judges them against the model's own offsets
+    (the estimation data's means), ``record`` removes each record's own means (the model used
+    without offsets), ``none`` removes nothing (see :mod:`sysdiag.identify.preprocess`)."""
     coherence_threshold: Annotated[float, Field(gt=0, lt=1)] = 0.9
     psd_peaks: Annotated[int, Field(ge=1)] = 5
     peak_match_tolerance: Annotated[float, Field(gt=0)] = 0.05

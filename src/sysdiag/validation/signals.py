@@ -2,7 +2,13 @@
 
 * Fit: the NRMSE fit ``100 (1 - ||y - y_hat|| / ||y - mean(y)||)`` and the RMS error in output
   units, of the free-run simulation and of the k-step prediction, each scored from its first
-  valid sample (:mod:`sysdiag.model.simulate`).
+  valid sample (:mod:`sysdiag.model.simulate`), with ``validate.initial_state`` (by default
+  the initial state estimated from the record's output). Beside them, always, the benchmark
+  protocol's free-run figures (``benchmark``): simulated from a zero initial state and scored
+  after the model's transient (until its slowest mode has decayed by ``DISCARD_DECAY``, at most
+  ``MAX_TRANSIENT_SHARE`` of the record, as the automatic mode scores held-out data). The two
+  can differ by far: an initial state fitted to the output absorbs a slow error (on a
+  closed-loop record it turned a 227 mm free-run error into 5.8 mm).
 * PSD: Welch estimates (Hann window, segments of ``N / PSD_SEGMENT_DIVISOR`` samples at 50 %
   overlap, about four averages) of the measured and the simulated output. Peaks are local maxima
   at least ``PEAK_PROMINENCE_DB`` above their surroundings (about three standard deviations of
@@ -24,9 +30,25 @@ import numpy as np
 from scipy import signal
 
 from sysdiag.data import IOData
+from sysdiag.identify.auto_score import MAX_TRANSIENT_SHARE
 from sysdiag.identify.criteria import nrmse_fit
-from sysdiag.model.simulate import evaluation_start, predict, prediction_start, simulate
+from sysdiag.model.simulate import (
+    DISCARD_DECAY,
+    evaluation_start,
+    predict,
+    prediction_start,
+    simulate,
+    transient_length,
+)
 from sysdiag.model.types import Model
+
+#: What each ``initial_state`` means, as the table and the artifact label the figures.
+INITIAL_STATE_LABELS = {
+    "estimate": "initial state estimated from the output",
+    "zero": "zero initial state",
+    "discard": "zero initial state, transient discarded",
+}
+BENCHMARK_LABEL = "benchmark: zero initial state, transient discarded"
 
 PSD_SEGMENT_DIVISOR = 2.5
 MIN_PSD_SEGMENT = 16
@@ -46,11 +68,12 @@ def fit_metrics(model: Model, data: IOData, cfg) -> dict:
     Returns
     -------
     dict
-        ``horizon``, ``simulation_start``, ``prediction_start``, per output lists
-        ``simulation_diverged`` (see ``DIVERGENCE_RATIO``), ``simulation_percent``,
-        ``prediction_percent``, ``rms_simulation``, ``rms_prediction`` (None where not
-        finite), ``output_units``, ``output_names``; and the (non-serialised) series ``y_sim`` and
-        ``y_pred`` under ``"_series"``.
+        ``horizon``, ``initial_state`` and its ``simulation_label``, ``simulation_start``,
+        ``prediction_start``, per output lists ``simulation_diverged`` (see
+        ``DIVERGENCE_RATIO``), ``simulation_percent``, ``prediction_percent``,
+        ``rms_simulation``, ``rms_prediction`` (None where not finite), ``output_units``,
+        ``output_names``; ``benchmark`` (:func:`benchmark_metrics`); and the (non-serialised)
+        series ``y_sim`` and ``y_pred`` under ``"_series"``.
     """
     n = data.n_samples
     with np.errstate(all="ignore"):  # an unstable model overflows: judged below, not warned
@@ -66,6 +89,8 @@ def fit_metrics(model: Model, data: IOData, cfg) -> dict:
     return {
         "horizon": int(cfg.horizon),
         "initial_state": cfg.initial_state,
+        "simulation_label": INITIAL_STATE_LABELS[cfg.initial_state],
+        "benchmark": benchmark_metrics(model, data, cfg.discard_samples),
         "simulation_start": s0,
         "prediction_start": p0,
         "simulation_diverged": diverged,
@@ -76,6 +101,43 @@ def fit_metrics(model: Model, data: IOData, cfg) -> dict:
         "output_units": [c.unit for c in data.outputs],
         "output_names": [c.name for c in data.outputs],
         "_series": {"y_sim": y_sim, "y_pred": y_pred},
+    }
+
+
+def benchmark_metrics(model: Model, data: IOData, discard_samples: int = 0) -> dict:
+    """Free-run RMS and fit from a zero initial state, the model's transient discarded.
+
+    Parameters
+    ----------
+    model : Model
+        The model (its offsets applied).
+    data : IOData
+        The record.
+    discard_samples : int
+        Least number of samples dropped.
+
+    Returns
+    -------
+    dict
+        ``label``, ``initial_state`` (``"zero"``), ``discarded_samples`` (the transient: until
+        the slowest mode has decayed by ``DISCARD_DECAY``, at most ``MAX_TRANSIENT_SHARE`` of
+        the record), per output ``rms_simulation`` and ``simulation_percent`` (None where not
+        finite).
+    """
+    n = data.n_samples
+    with np.errstate(all="ignore"):
+        y_sim = simulate(model, data.u, initial_state="zero")
+        k = min(transient_length(model, n, predictor=False, decay=DISCARD_DECAY),
+                int(MAX_TRANSIENT_SHARE * n))  # fmt: skip
+        k = min(max(k, discard_samples), n - 1)
+        rms = np.sqrt(np.mean((data.y[k:] - y_sim[k:]) ** 2, axis=0))
+        fit = nrmse_fit(data.y[k:], y_sim[k:])
+    return {
+        "label": BENCHMARK_LABEL,
+        "initial_state": "zero",
+        "discarded_samples": int(k),
+        "rms_simulation": [_finite(v) for v in rms],
+        "simulation_percent": [_finite(v) for v in np.atleast_1d(fit)],
     }
 
 

@@ -219,7 +219,15 @@ def _fit_test(cfg, results, model) -> TestResult:
             "simulation_percent": per,
             "prediction_percent": pred,
             "horizon": cfg.horizon,
+            "initial_state": cfg.initial_state,
             "rms_simulation": {r.name: r.fit["rms_simulation"] for r in vals},
+            "benchmark": {
+                "label": vals[0].fit["benchmark"]["label"] if vals else None,
+                "rms_simulation": {r.name: r.fit["benchmark"]["rms_simulation"] for r in vals},
+                "simulation_percent": {
+                    r.name: r.fit["benchmark"]["simulation_percent"] for r in vals
+                },
+            },
         },
     )
 

@@ -54,7 +54,7 @@ from sysdiag.errors import ConfigError, EstimationError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.criteria import information_criteria, nrmse_fit
 from sysdiag.identify.pem.predictor import combine, gradient_signals, stabilize, triangularize
-from sysdiag.identify.pem.start import initial_polys
+from sysdiag.identify.pem.start import start_candidates
 from sysdiag.model.predictor import one_step_errors, simulate_block
 from sysdiag.model.types import Model, PolyBlock, PolyOrders
 
@@ -87,6 +87,9 @@ ROUNDING_LOSS = (1e3 * np.finfo(float).eps) ** 2
 #: from threads (OE(2,2,1) on 1e5 samples: no faster with 2 on 2 cores), and oversubscribed
 #: BLAS threads slow them down up to tenfold.
 BLAS_THREADS = 1
+#: Final losses of two starts within this relative difference are the same minimum: the
+#: earlier start (the requested one first) is kept.
+START_TIE_RTOL = 1e-6
 #: Relative singular value (of the column-scaled Jacobian) below which it counts as singular.
 RANK_RTOL = 1e-11
 
@@ -394,7 +397,11 @@ def fit_pem(
         ``structure`` in ``"armax"`` (``na, nb, nc, nk``), ``"oe"`` (``nb, nf, nk``),
         ``"bj"`` (``nb, nc, nd, nf, nk``), ``"poly"`` (any); ``max_iter``, ``tol``, ``init``
         (``"auto"``, ``"smb"``, ``"iv"``, ``"arx"``; see
-        :func:`~sysdiag.identify.pem.start.initial_polys`).
+        :func:`~sysdiag.identify.pem.start.initial_polys`), ``starts`` (``"single"``: that start
+        only; ``"all"``: also the ARX, IV, Steiglitz-McBride and subspace starts, the search
+        run from each and the lowest final loss kept, a converged search before an unconverged
+        one; ``"auto"``: all when some ``nf >= 3``, see
+        :func:`~sysdiag.identify.pem.start.wants_multi_start`).
     progress : callable, optional
         ``progress(iteration, max_iter)`` after every iteration (of each output in turn).
     threads : int, optional
@@ -409,9 +416,13 @@ def fit_pem(
         :func:`information_criteria` plus ``fit_percent_prediction`` (one-step ahead),
         ``fit_percent_simulation`` (noise-free simulation) and ``fit_percent`` (simulation for
         OE, prediction otherwise; ``fit_percent_basis`` says which), and ``info``: ``method``
-        "pem", ``init``, ``iterations`` (largest over outputs), ``converged`` (all outputs),
+        "pem", ``init`` (the start that won), ``starts`` (the setting), ``start_won`` (= ``init``),
+        ``iterations`` (largest over outputs), ``converged`` (all outputs),
         ``stop_reason``, ``loss_history`` (mean squared error summed over outputs, entry 0 at
-        the start point), ``warnings``, ``per_output`` (the same items per output).
+        the start point), ``warnings``, ``per_output`` (the same items per output, and
+        ``starts``: per start tried its ``init``, final ``loss`` (mean squared prediction
+        error), ``iterations`` and ``converged``, or a ``note`` why its search failed; empty
+        with one start).
 
     Raises
     ------
@@ -442,7 +453,7 @@ def _fit(datas, cfg: IdentifyConfig, progress: Progress | None) -> Model:
             hint="use longer records or lower orders",
         )
     u_rows = [np.ascontiguousarray(r.u.T, dtype=float) for r in recs]
-    blocks, results, covs, inits = [], [], [], []
+    blocks, results, covs, inits, starts = [], [], [], [], []
     for i in range(ny):
         records = [(u, np.ascontiguousarray(r.y[:, i])) for u, r in zip(u_rows, recs, strict=True)]
         if not all(np.all(np.isfinite(y)) for _, y in records) or not all(
@@ -452,19 +463,64 @@ def _fit(datas, cfg: IdentifyConfig, progress: Progress | None) -> Model:
                 "PEM: the data contain NaN or infinite values (the loss is not finite)",
                 hint="repair or cut the record before identification",
             )
-        with np.errstate(all="ignore"):
-            start, used = initial_polys(cfg.structure, orders, records, cfg.init)
-        res = minimize(start.parameter_vector(), orders, records, cfg.max_iter, cfg.tol, progress)
+        res, used, tried = _best_start(cfg, orders, records, progress)
         block = res.polys
         sigma2 = res.sse / (res.n_samples - d)
         covs.append(covariance(res.r, sigma2, block.parameter_names(i, ny)))
         blocks.append(block)
         results.append(res)
         inits.append(used)
-    return _build_model(cfg, recs, u_rows, blocks, results, covs, inits)
+        starts.append(tried)
+    return _build_model(cfg, recs, u_rows, blocks, results, covs, inits, starts)
 
 
-def _build_model(cfg, recs, u_rows, blocks, results, covs, inits) -> Model:
+def _better(res: SearchResult, best: SearchResult) -> bool:
+    """A converged search first, then a loss lower by more than ``START_TIE_RTOL``."""
+    if res.converged != best.converged:
+        return res.converged
+    return res.sse < best.sse * (1.0 - START_TIE_RTOL)
+
+
+def _best_start(cfg: IdentifyConfig, orders: PolyOrders, records, progress):
+    """The search from every start of :func:`start_candidates`; the lowest final loss wins.
+
+    The first (requested) start's failure is the fit's failure; an alternative start whose
+    search fails is listed with its error. A converged search beats an unconverged one.
+    """
+    with np.errstate(all="ignore"):
+        cands = start_candidates(cfg.structure, orders, records, cfg.init, cfg.starts)
+    best, best_name, tried = None, "", []
+    for k, (start, name) in enumerate(cands):
+        try:
+            res = minimize(
+                start.parameter_vector(), orders, records, cfg.max_iter, cfg.tol, progress
+            )
+        except EstimationError as exc:
+            if k == 0 and len(cands) == 1:
+                raise
+            tried.append({"init": name, "loss": None, "note": str(exc).splitlines()[0]})
+            continue
+        tried.append(
+            {
+                "init": name,
+                "loss": res.sse / res.n_samples,
+                "iterations": res.iterations,
+                "converged": res.converged,
+            }
+        )
+        if best is None or _better(res, best):
+            best, best_name = res, name
+    if best is None:
+        raise EstimationError(
+            "PEM: the search failed from every start ("
+            + "; ".join(f"{t['init']}: {t['note']}" for t in tried)
+            + ")",
+            hint="try lower orders or better excitation",
+        )
+    return best, best_name, tried if len(cands) > 1 else []
+
+
+def _build_model(cfg, recs, u_rows, blocks, results, covs, inits, starts) -> Model:
     ny, d = len(blocks), covs[0].shape[0]
     e = np.column_stack([np.concatenate(r.errors) for r in results])
     n0 = blocks[0].poly_orders.n_start
@@ -495,8 +551,9 @@ def _build_model(cfg, recs, u_rows, blocks, results, covs, inits) -> Model:
             "loss_history": r.loss_history,
             "stabilized_steps": r.stabilized_steps,
             "warnings": r.warnings,
+            "starts": tried,
         }
-        for r, used in zip(results, inits, strict=True)
+        for r, used, tried in zip(results, inits, starts, strict=True)
     ]
     length = max(len(r.loss_history) for r in results)
     history = [
@@ -506,6 +563,8 @@ def _build_model(cfg, recs, u_rows, blocks, results, covs, inits) -> Model:
     info = {
         "method": "pem",
         "init": inits[0] if len(set(inits)) == 1 else inits,
+        "starts": cfg.starts,
+        "start_won": inits[0] if len(set(inits)) == 1 else inits,
         "iterations": max(r.iterations for r in results),
         "converged": all(r.converged for r in results),
         "stop_reason": "; ".join(sorted({r.stop_reason for r in results})),

@@ -16,9 +16,14 @@ and its shifts: ``L M q^-k X = q^-k Y - sum_i Y(n0 - i - k) phi_i(t - n0)`` for 
 where ``phi_i`` (``i = 1..nc``) are the free responses of ``1/C`` from a unit past output
 ``i`` -- a rank-``nc`` correction confined to the samples where ``phi`` has not yet decayed
 below ``PHI_TOL``. So one gradient evaluation costs at most ``1 + 2 nu + 2`` full-length
-filter passes whatever the orders. The Jacobian is never held as an ``N x d`` matrix: it is
-triangularised chunk by chunk (TSQR), which gives the ``R`` factor and ``Q^T e`` that the
-Gauss-Newton/Levenberg-Marquardt step needs.
+filter passes whatever the orders. The Jacobian is never held as an ``N x d`` matrix. Its
+triangular factor ``R`` and ``Q^T e``, which the Gauss-Newton/Levenberg-Marquardt step needs,
+come from the Gram matrix of ``[J, e]`` when that is well-conditioned: every column is a
+shifted signal, so the Gram matrix is the lagged cross-products of the few signals and ``e``
+(one compiled pass, :func:`sysdiag.identify.regressors.lag_products`) plus the first rows (the
+start-up correction and the shifts reaching before t = 0) formed densely, and its Cholesky
+factor is checked as ARX's (:func:`sysdiag.identify.arx.gram_factor`). Otherwise the Jacobian
+is triangularised chunk by chunk (TSQR, Householder).
 """
 
 from __future__ import annotations
@@ -235,8 +240,14 @@ def dense_jacobian(parts: JacobianParts, n: int) -> np.ndarray:
     return _block(parts, None, parts.n0, n, signed=True)
 
 
-def triangularize(parts: JacobianParts, e: np.ndarray, chunk: int = QR_CHUNK) -> list[np.ndarray]:
-    """Upper-triangular factors of ``[J, e]`` (rows ``t >= n0``) of one record, per chunk.
+def triangularize(
+    parts: JacobianParts,
+    e: np.ndarray,
+    chunk: int = QR_CHUNK,
+    method: str = "auto",
+    jit: bool | None = None,
+) -> list[np.ndarray]:
+    """Upper-triangular factors of ``[J, e]`` (rows ``t >= n0``) of one record.
 
     Parameters
     ----------
@@ -246,17 +257,54 @@ def triangularize(parts: JacobianParts, e: np.ndarray, chunk: int = QR_CHUNK) ->
         Prediction errors.
     chunk : int
         Rows per Householder QR.
+    method : {"auto", "qr"}, optional
+        ``"auto"``: the Cholesky factor of the Gram matrix (:func:`gram_triangle`) when it is
+        accepted, else the chunked QR; ``"qr"``: always the chunked QR.
+    jit : bool, optional
+        Compiled Gram kernel (default :func:`sysdiag.identify.kernels.use_jit`).
 
     Returns
     -------
     list of ndarray
-        One ``R`` factor (at most ``(d+1) x (d+1)``) per chunk, without the column signs
-        (applied by :func:`combine`).
+        One ``R`` factor (at most ``(d+1) x (d+1)``) per chunk (a single one from the Gram
+        path), without the column signs (applied by :func:`combine`).
     """
+    if method != "qr":
+        r = gram_triangle(parts, e, jit)
+        if r is not None:
+            return [r]
     return [
         np.linalg.qr(_block(parts, e, r0, min(e.size, r0 + chunk), signed=False), mode="r")
         for r0 in range(parts.n0, e.size, chunk)
     ]
+
+
+def gram_triangle(parts: JacobianParts, e: np.ndarray, jit: bool | None = None):
+    """Cholesky factor of ``[J, e]^T [J, e]`` (unsigned columns), or None when refused.
+
+    Rows from ``n0`` up to the last one that the start-up correction or a shift reaching
+    before t = 0 touches are formed densely (:func:`_block`); the rest is the lagged products
+    of the signals and ``e`` (one pass). None when the record is short or
+    :func:`sysdiag.identify.arx.gram_factor` refuses the matrix (ill-conditioned, singular,
+    an error almost in the span of the Jacobian): the caller then uses the QR.
+    """
+    from sysdiag.identify.arx import gram_factor
+    from sysdiag.identify.regressors import gram_from_products, lag_products
+
+    d = len(parts.columns)
+    n = e.size
+    shifts = [k for _, k, _ in parts.columns]
+    dense_end = max(parts.n0, max(shifts, default=0), parts.n0 + parts.phi.shape[0])
+    if n - dense_end <= 4 * (d + 1):
+        return None
+    head = _block(parts, e, parts.n0, dense_end, signed=False)
+    ch = np.array([s for s, _, _ in parts.columns] + [len(parts.signals)], dtype=np.int64)
+    lag = np.array([*shifts, 0], dtype=np.int64)
+    chans = tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (*parts.signals, e))
+    cols = (ch, lag, np.ones(d + 1))
+    gram = gram_from_products(lag_products([chans], ch, lag, dense_end, jit), cols, cols)
+    got = gram_factor(gram + head.T @ head)
+    return None if got is None else got[0]
 
 
 def combine(blocks: list[np.ndarray], cols) -> tuple[np.ndarray, np.ndarray]:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
+from sysdiag.errors import SysdiagError
 from sysdiag.identify.pem.predictor import stabilize_poly
 from sysdiag.model.predictor import simulate_input
 from sysdiag.model.types import PolyBlock, PolyOrders
@@ -573,3 +574,138 @@ def initial_polys(
         v = _residuals(records, np.ones(1), bs, fs, orders)
         d, c = arma(v, orders.nd, orders.nc)
     return PolyBlock(np.ones(1), bs, c, d, fs, orders.nk), used
+
+
+#: Structures (and orders) where ``starts: auto`` tries every start: a transfer denominator
+#: (``nf``) of at least this order, where the Steiglitz-McBride start can end in a local minimum
+#: of the output-error loss (lightly damped modes of high-order OE and BJ models).
+MULTI_START_MIN_ORDER = 3
+#: Initialisers tried, in this order, by ``starts: all`` (duplicates of the default dropped).
+ALTERNATIVE_STARTS = ("smb", "iv", "arx", "subspace")
+
+
+def wants_multi_start(orders: PolyOrders, starts: str) -> bool:
+    """Whether `starts` (``identify.starts``) asks for several starts at these orders.
+
+    Parameters
+    ----------
+    orders : PolyOrders
+        Orders of the block.
+    starts : {"auto", "single", "all"}
+        ``auto``: several starts when some ``nf_j >= MULTI_START_MIN_ORDER``.
+
+    Returns
+    -------
+    bool
+    """
+    if starts == "single":
+        return False
+    if starts == "all":
+        return True
+    return max(orders.nf, default=0) >= MULTI_START_MIN_ORDER
+
+
+def subspace_start(structure: str, orders: PolyOrders, records) -> PolyBlock:
+    """Start from a MOESP model of the transfer order: its common denominator and numerators.
+
+    The state dimension is ``na`` (ARMAX) or the common ``nf``; the transfer
+    ``C (zI - A)^-1 B_j + D_j`` is written as ``N_j(q^-1) / F(q^-1)`` and ``B_j`` keeps the
+    coefficients of ``q^-nk_j .. q^-(nk_j + nb_j - 1)`` of ``N_j``. Noise polynomials come from
+    an ARMA fit of the residual, as for the other starts.
+
+    Parameters
+    ----------
+    structure : {"armax", "oe", "bj", "poly"}
+        Model structure.
+    orders : PolyOrders
+        Orders of the block (one ``nf`` for all inputs with ``nb > 0``).
+    records : list of (ndarray, ndarray)
+        ``(u_rows, y)`` per record.
+
+    Returns
+    -------
+    PolyBlock
+
+    Raises
+    ------
+    ValueError
+        Orders this start does not cover (different ``nf_j``, or ``na`` and ``nf`` together).
+    """
+    from scipy.signal import ss2tf
+
+    from sysdiag.data import IOData
+    from sysdiag.identify.config import IdentifyConfig
+    from sysdiag.identify.subspace.estimators import fit_subspace
+
+    nfs = {f for f, b in zip(orders.nf, orders.nb, strict=True) if b}
+    if (orders.na and any(orders.nf)) or len(nfs) > 1 or (not orders.na and not nfs):
+        raise ValueError("the subspace start needs one transfer denominator order")
+    n = orders.na or nfs.pop()
+    datas = [IOData(np.asarray(u).T, np.asarray(y)[:, None], 1.0) for u, y in records]
+    cfg = IdentifyConfig(structure="moesp", order=n, bootstrap=0)
+    ss = fit_subspace(datas, cfg).ss
+    den = None
+    bs = []
+    for j in range(orders.n_inputs):
+        num, den = ss2tf(ss.A, ss.B, ss.C, ss.D, input=j)
+        num = np.concatenate([np.ravel(num), np.zeros(orders.nk[j] + orders.nb[j])])
+        bs.append(num[orders.nk[j] : orders.nk[j] + orders.nb[j]].copy())
+    den = stabilize_poly(np.asarray(den, dtype=float) / den[0])[0]
+    unit, c0, d0 = [_unit(k) for k in orders.nf], _unit(orders.nc), _unit(orders.nd)
+    if orders.na:
+        a = den
+        fs = unit
+    else:
+        a = np.ones(1)
+        fs = [den.copy() if b else _unit(0) for b in orders.nb]
+    c, d = c0, d0
+    if orders.nc or orders.nd:
+        v = _residuals(records, a, bs, fs, orders)
+        d, c = arma(v, orders.nd, orders.nc)
+    return PolyBlock(a, bs, c, d, fs, orders.nk)
+
+
+def start_candidates(
+    structure: str, orders: PolyOrders, records, method: str, starts: str
+) -> list[tuple[PolyBlock, str]]:
+    """The start points the search is run from: the requested one first, then the others.
+
+    Parameters
+    ----------
+    structure : {"armax", "oe", "bj", "poly"}
+        Model structure.
+    orders : PolyOrders
+        Orders of the block.
+    records : list of (ndarray, ndarray)
+        ``(u_rows, y)`` per record.
+    method : {"auto", "smb", "iv", "arx"}
+        ``identify.init``: the first start (:func:`initial_polys`).
+    starts : {"auto", "single", "all"}
+        ``identify.starts`` (:func:`wants_multi_start`). Several starts: the ARX, IV and
+        Steiglitz-McBride starts of :func:`initial_polys` and :func:`subspace_start`, each
+        once (a start that reproduces one already listed by name is dropped; one that fails to
+        compute is left out).
+
+    Returns
+    -------
+    list of (PolyBlock, str)
+        Start points and the name of each initialiser.
+    """
+    first = initial_polys(structure, orders, records, method)
+    out = [first]
+    if not wants_multi_start(orders, starts):
+        return out
+    for alt in ALTERNATIVE_STARTS:
+        try:
+            if alt == "subspace":
+                cand = (subspace_start(structure, orders, records), "subspace")
+            else:
+                cand = initial_polys(structure, orders, records, alt)
+        except (SysdiagError, ValueError, np.linalg.LinAlgError):
+            continue  # a start that cannot be computed is one fewer start, not a failed fit
+        if cand[1] in {name for _, name in out}:
+            continue
+        theta = cand[0].parameter_vector()
+        if np.all(np.isfinite(theta)):
+            out.append(cand)
+    return out

@@ -22,6 +22,7 @@ from sysdiag.data import IOData, check_records
 from sysdiag.errors import ConfigError, EstimationError, InputDataError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.criteria import information_criteria
+from sysdiag.identify.subspace.covariance import bootstrap_covariance
 from sysdiag.identify.subspace.hankel import CHUNK_COLUMNS, hankel_columns, r_factor
 from sysdiag.identify.subspace.realize import (
     ZERO_SV_RTOL,
@@ -89,14 +90,18 @@ def fit_subspace(
         canonical innovations form: ``A, C`` ``n ny``, ``B`` ``n nu``, ``K`` ``n ny``, ``D``
         ``ny nu``), plus ``fit_percent`` (= ``fit_percent_prediction``, one-step) and
         ``fit_percent_simulation`` per output. The initial state of each record is fitted by
-        least squares for those figures (not counted in ``d``). ``covariance`` is None.
+        least squares for those figures (not counted in ``d``). ``covariance``: of
+        :func:`~sysdiag.model.ss_parameters.ss_parameter_vector` by a residual
+        bootstrap of ``bootstrap`` replicates seeded by ``bootstrap_seed`` (None when
+        ``bootstrap`` is 0 or the bootstrap fails, with a warning), described in
+        ``info["covariance"]``.
         ``info``: ``method``, ``block_rows``, ``order``, ``order_selection``,
         ``singular_values`` (all ``ny s`` of them, from the unscaled R factor, comparable to
         SLICOT IB01AD's SV), ``n_hankel_columns``, ``kalman_gain`` (``"riccati"`` or why K = 0),
         ``noise_covariances`` (``Q, S, R`` of the state-equation residuals),
         ``innovation_covariance_riccati``, ``max_abs_pole``, ``stabilized`` (None, or the
-        poles reflected and ``max_abs_pole_before``), ``warnings`` (among them one for a model
-        left unstable).
+        poles reflected and ``max_abs_pole_before``), ``covariance`` (the bootstrap's
+        details, or None), ``warnings`` (among them one for a model left unstable).
 
     Raises
     ------
@@ -134,6 +139,15 @@ def fit_subspace(
         warnings.append(noise_info["kalman_gain"])
     warnings.extend(_stability_warnings(noise_info, method))
     fit, noise = fit_summary(ss, records)
+    cov, cov_info = None, None
+    if cfg.bootstrap > 0:
+
+        def refit(recs: list[IOData]) -> StateSpaceBlock:
+            return _refit(recs, s, n, method, cfg.stabilize)
+
+        cov, cov_info = bootstrap_covariance(ss, records, refit, cfg.bootstrap, cfg.bootstrap_seed)
+        if cov is None:
+            warnings.append(f"no parameter covariance: {cov_info['note']}")
     info = {
         "method": method,
         "block_rows": s,
@@ -144,6 +158,7 @@ def fit_subspace(
         "r_factor": f"sequential QR over chunks of {CHUNK_COLUMNS} Hankel columns (unscaled)",
         **noise_info,
         "n_records": len(records),
+        "covariance": cov_info,
         "warnings": warnings,
     }
     first = records[0]
@@ -154,10 +169,18 @@ def fit_subspace(
         outputs=list(first.outputs),
         ss=ss,
         noise_variance=noise,
-        covariance=None,
+        covariance=cov,
         fit=fit,
         info=info,
     )
+
+
+def _refit(records: list[IOData], s: int, n: int, method: str, stabilize: bool):
+    """The ``(A, B, C, D, K)`` of `records` by `method` with the block rows and order fixed."""
+    r, n_columns = r_factor([(rec.u, rec.y) for rec in records], s)
+    blocks = Blocks.from_r(r, s, records[0].u.shape[1], records[0].y.shape[1])
+    u_svd, sv = projection_svd(blocks)
+    return _system_matrices(blocks, u_svd, sv, n, method, n_columns, stabilize)[0]
 
 
 def _system_matrices(

@@ -1,0 +1,1 @@
+"""Continuous-time identification: s-domain transfer functions from sampled data (SRIVC + PEM)."""

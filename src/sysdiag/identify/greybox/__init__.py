@@ -1,0 +1,1 @@
+"""Grey-box models: continuous matrices written as expressions of named physical parameters."""
