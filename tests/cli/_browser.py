@@ -121,7 +121,10 @@ def open_page(url: str, width: int = 1100, height: int = 900):
     exe = chromium_path()
     if exe is None:
         raise RuntimeError("chromium is not installed")
-    with tempfile.TemporaryDirectory(prefix="sysdiag-chromium-") as profile:
+    # chromium's helper processes may still write to the profile as it exits
+    with tempfile.TemporaryDirectory(
+        prefix="sysdiag-chromium-", ignore_cleanup_errors=True
+    ) as profile:
         proc = subprocess.Popen(
             [
                 exe,
@@ -172,8 +175,11 @@ def _page_socket(port: int) -> str:
 
     deadline = time.monotonic() + START_TIMEOUT_S
     while True:
-        with urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as resp:  # noqa: S310
-            targets = json.loads(resp.read())
+        try:
+            with urlopen(f"http://127.0.0.1:{port}/json/list", timeout=5) as resp:  # noqa: S310
+                targets = json.loads(resp.read())
+        except OSError:  # the port file can appear before the endpoint listens
+            targets = []
         pages = [t for t in targets if t.get("type") == "page"]
         if pages:
             return pages[0]["webSocketDebuggerUrl"]
