@@ -343,6 +343,12 @@ def test_compiled_loop_matches_python(method):
     scale = np.max(np.abs(py.theta), axis=0)
     worst = float(np.max(np.max(np.abs(jit.theta - py.theta), axis=0) / scale))
     assert worst < JIT_REL_TOL, worst
+    # the standard errors and noise variance, converted to physical units by the compiled
+    # one-pass loop or by numpy
+    for name in ("theta_std", "noise_variance"):
+        a, b = getattr(jit, name), getattr(py, name)
+        ref = np.max(np.abs(b), axis=0)
+        assert float(np.max(np.max(np.abs(a - b), axis=0) / ref)) < JIT_REL_TOL, name
 
 
 @pytest.mark.slow

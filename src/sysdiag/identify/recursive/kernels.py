@@ -195,6 +195,34 @@ def oe_prefiltered_kernel(
         store_row(trajectory, t, theta, P, sigma2, eps)
 
 
+def to_physical(theta_out, std_out, sigma2_out, eps_out, scale, sy):
+    """The trajectory from normalised to physical units, in place: ``theta * scale``,
+    ``std = sqrt(max(diag P, 0) sigma2) * scale``, ``sigma2 * sy^2``, ``eps * sy``."""
+    theta_out *= scale
+    np.maximum(std_out, 0.0, out=std_out)
+    std_out *= sigma2_out[:, None]
+    np.sqrt(std_out, out=std_out)
+    std_out *= scale
+    sigma2_out *= sy * sy
+    eps_out *= sy
+
+
+def to_physical_loop(theta_out, std_out, sigma2_out, eps_out, scale, sy):
+    # the same arithmetic in one pass over the rows (the arrays are N x d: five numpy passes
+    # over them cost a fifth of a compiled RLS run)
+    n, d = theta_out.shape
+    for t in range(n):
+        s2 = sigma2_out[t]
+        for i in range(d):
+            theta_out[t, i] *= scale[i]
+            v = std_out[t, i]
+            if v < 0.0:
+                v = 0.0
+            std_out[t, i] = np.sqrt(v * s2) * scale[i]
+        sigma2_out[t] = s2 * (sy * sy)
+        eps_out[t] *= sy
+
+
 _JIT_KERNELS: dict = {}
 
 
@@ -204,8 +232,8 @@ def numba_available() -> bool:
 
 
 def kernels(jit: bool) -> dict:
-    """The kernels ``arx``, ``oe_gradient``, ``oe_prefiltered``: plain Python (``jit=False``)
-    or compiled with numba (``jit=True``).
+    """The kernels ``arx``, ``oe_gradient``, ``oe_prefiltered`` and the unit conversion
+    ``to_physical``: plain Python (``jit=False``) or compiled with numba (``jit=True``).
 
     Raises
     ------
@@ -218,7 +246,7 @@ def kernels(jit: bool) -> dict:
         "oe_prefiltered": oe_prefiltered_kernel,
     }
     if not jit:
-        return py_kernels
+        return {**py_kernels, "to_physical": to_physical}
     if numba is None:
         raise RuntimeError("numba is not installed")
     if not _JIT_KERNELS:
@@ -236,4 +264,5 @@ def kernels(jit: bool) -> dict:
             clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__)
             clone.__qualname__ = fn.__qualname__
             _JIT_KERNELS[name] = njit(clone)
+        _JIT_KERNELS["to_physical"] = njit(to_physical_loop)
     return _JIT_KERNELS

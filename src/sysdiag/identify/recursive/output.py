@@ -121,13 +121,7 @@ def run_output(
     theta_out, std_out, sigma2_out, eps_out = trajectory
     sigma2 = sigma2_out[-1]
     # to physical units in place: the trajectory arrays are the big ones
-    theta_out *= scale
-    np.maximum(std_out, 0.0, out=std_out)  # diag(P) -> std
-    std_out *= sigma2_out[:, None]
-    np.sqrt(std_out, out=std_out)
-    std_out *= scale
-    sigma2_out *= sy**2
-    eps_out *= sy
+    kern["to_physical"](theta_out, std_out, sigma2_out, eps_out, scale, float(sy))
     return {
         "theta": theta_out,
         "std": std_out,
