@@ -122,18 +122,8 @@ def model_frequency_response(
         if band == "delta":
             band_ = linear_band(response, std_mag, std_phase, z_value(confidence))
             kwargs = band_.as_kwargs()
-        return FrequencyResponse(
-            freq_hz=freq,
-            response=response,
-            method="model",
-            inputs=_names(model.inputs, model.n_inputs, "u"),
-            outputs=_names(model.outputs, model.n_outputs, "y"),
-            confidence=None if band is None else float(confidence),
-            band_method=band,
-            ts=float(model.ts),
-            info={"structure": model.structure, "continuous": True},
-            **kwargs,
-        )
+        info = {"structure": model.structure, "continuous": True}
+        return _model_response(model, freq, response, band, confidence, info, kwargs)
     if model.poly is not None:
         response = np.stack(
             [[_block_response(b, j, zinv) for j in range(model.n_inputs)] for b in model.poly]
@@ -153,6 +143,11 @@ def model_frequency_response(
             raise ConfigError(f"n_mc must be an integer of at least {MIN_MC}, got {n_mc}")
         kwargs = _montecarlo_band(model, cov, zinv, response, int(n_mc), seed, confidence)
         info.update(n_mc=int(n_mc), seed=int(seed))
+    return _model_response(model, freq, response, band, confidence, info, kwargs)
+
+
+def _model_response(model, freq, response, band, confidence, info, band_kwargs):
+    """The :class:`FrequencyResponse` of ``model`` on ``freq`` with its band arrays."""
     return FrequencyResponse(
         freq_hz=freq,
         response=response,
@@ -163,7 +158,7 @@ def model_frequency_response(
         band_method=band,
         ts=float(model.ts),
         info=info,
-        **kwargs,
+        **band_kwargs,
     )
 
 
