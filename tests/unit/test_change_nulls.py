@@ -62,3 +62,41 @@ def test_null_memory_does_not_grow_with_the_record():
     finally:
         tracemalloc.stop()
     assert peak < NULL_PEAK_BYTES
+
+
+@pytest.mark.parametrize("n", [150, 1000, 7000])
+def test_compiled_record_maxima_equal_the_numpy_forms(n):
+    """The compiled null kernels follow the numpy paths operation for operation: bit-equal
+    maxima (so a seed's threshold does not depend on whether numba is installed)."""
+    pytest.importorskip("numba")
+    from sysdiag.diagnosis.null_kernels import null_kernels
+
+    cusum_kernel, glr_kernel = null_kernels(True)
+    e = np.random.default_rng(n).standard_normal((16, n))
+    warm = change.min_segment(n, FRACTION)
+    edges = change._grid(n)
+    got_c, got_g = np.empty(16), np.empty(16)
+    cusum_kernel(e, warm, RHO, NU, got_c)
+    glr_kernel(e, edges, float(warm), got_g)
+    np.testing.assert_array_equal(got_c, change.cusum_paths(e, warm, RHO, NU).max(axis=(0, 2)))
+    np.testing.assert_array_equal(got_g, change.glr_surface(e, edges, warm).max(axis=(1, 2)))
+
+
+def test_numpy_fallback_gives_the_same_null(monkeypatch):
+    """Without numba the nulls come from the numpy forms: the same sorted maxima."""
+    n = 800
+    warm = change.min_segment(n, FRACTION)
+    change._cusum_null.cache_clear()
+    change._glr_null.cache_clear()
+    compiled = (
+        change._cusum_null(n, warm, RHO, NU, 200, SEED),
+        change._glr_null(n, warm, 200, SEED),
+    )
+    change._cusum_null.cache_clear()
+    change._glr_null.cache_clear()
+    monkeypatch.setattr(change, "null_kernels", lambda: None)
+    plain = (change._cusum_null(n, warm, RHO, NU, 200, SEED), change._glr_null(n, warm, 200, SEED))
+    change._cusum_null.cache_clear()
+    change._glr_null.cache_clear()
+    for a, b in zip(compiled, plain, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -272,13 +272,14 @@ def kernel(name: str, jit: bool | None = None, n_samples: int | None = None):
     return compile_kernel(fn, _LOOPS) if use_jit(jit, n_samples) else fn
 
 
-def compile_kernel(fn, loops: dict):
+def compile_kernel(fn, loops: dict, fastmath: bool = True):
     """``fn`` compiled with numba, its helpers replaced by compiled loop forms.
 
     The same function is rebuilt over a namespace where each name of ``loops`` (a range helper
     such as ``dot_range`` that the Python form implements with numpy slices) is its loop form,
     compiled inline with :data:`FASTMATH` (reassociation lets LLVM vectorise the reductions);
-    compiled once per process (cached here) and on disk by numba.
+    compiled once per process (cached here) and on disk by numba. ``fastmath=False`` keeps
+    IEEE semantics, for kernels that must reproduce a numpy computation bit for bit.
 
     Raises
     ------
@@ -286,15 +287,16 @@ def compile_kernel(fn, loops: dict):
         numba not installed.
     """
     use_jit(True)
-    key = (fn.__module__, fn.__qualname__)
+    key = (fn.__module__, fn.__qualname__, fastmath)
+    flags = FASTMATH if fastmath else False
     if key not in _JIT_KERNELS:
-        inline = numba.njit(inline="always", fastmath=FASTMATH)
+        inline = numba.njit(inline="always", fastmath=flags)
         compiled = {name: inline(loop) for name, loop in loops.items()}
         clone = types.FunctionType(
             fn.__code__, {**fn.__globals__, **compiled}, fn.__name__, fn.__defaults__
         )
         clone.__qualname__ = fn.__qualname__
-        _JIT_KERNELS[key] = numba.njit(cache=True, fastmath=FASTMATH)(clone)
+        _JIT_KERNELS[key] = numba.njit(cache=True, fastmath=flags)(clone)
     return _JIT_KERNELS[key]
 
 
