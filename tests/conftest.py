@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -13,6 +14,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
 CONFIGS = ROOT / "configs"
+
+# The detectors' disk cache of simulated nulls goes to a folder of this test run (shared by its
+# xdist workers and the CLI subprocesses they start), not to the user's ~/.cache.
+os.environ.setdefault(
+    "SYSDIAG_CACHE_DIR",
+    os.path.join(
+        tempfile.gettempdir(),
+        f"sysdiag-test-cache-{os.environ.get('PYTEST_XDIST_TESTRUNUID', os.getpid())}",
+    ),
+)
 
 
 @pytest.fixture

@@ -51,7 +51,8 @@ def test_scaled_null_matches_a_direct_simulation(detector):
     assert scaled == pytest.approx(exact, rel=SCALED_RTOL)
 
 
-def test_null_memory_does_not_grow_with_the_record():
+def test_null_memory_does_not_grow_with_the_record(monkeypatch):
+    monkeypatch.setenv("SYSDIAG_CACHE", "off")  # simulate, do not read a stored null
     change._cusum_null.cache_clear()
     change._glr_null.cache_clear()
     tracemalloc.start()
@@ -84,6 +85,7 @@ def test_compiled_record_maxima_equal_the_numpy_forms(n):
 
 def test_numpy_fallback_gives_the_same_null(monkeypatch):
     """Without numba the nulls come from the numpy forms: the same sorted maxima."""
+    monkeypatch.setenv("SYSDIAG_CACHE", "off")
     n = 800
     warm = change.min_segment(n, FRACTION)
     change._cusum_null.cache_clear()
@@ -100,3 +102,27 @@ def test_numpy_fallback_gives_the_same_null(monkeypatch):
     change._glr_null.cache_clear()
     for a, b in zip(compiled, plain, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_disk_cache_returns_the_simulated_null(monkeypatch, tmp_path):
+    """A null read back from the disk cache equals the simulated one; a damaged file is
+    simulated again and replaced."""
+    from sysdiag.diagnosis import null_cache
+
+    monkeypatch.setenv("SYSDIAG_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("SYSDIAG_CACHE", raising=False)
+    n, warm = 600, change.min_segment(600, FRACTION)
+    key = (n, warm, RHO, NU, 200, SEED)
+    simulated = change._simulate_cusum_null(*key)
+    change._cusum_null.cache_clear()
+    first = change._cusum_null(*key)
+    files = list((tmp_path / null_cache.NULLS_SUBDIR).glob("cusum-*.npy"))
+    assert len(files) == 1
+    change._cusum_null.cache_clear()
+    np.testing.assert_array_equal(change._cusum_null(*key), simulated)
+    files[0].write_bytes(b"not a null")
+    change._cusum_null.cache_clear()
+    np.testing.assert_array_equal(change._cusum_null(*key), simulated)
+    np.testing.assert_array_equal(np.load(files[0]), simulated)
+    np.testing.assert_array_equal(first, simulated)
+    change._cusum_null.cache_clear()

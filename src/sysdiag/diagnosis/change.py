@@ -33,7 +33,9 @@ Thresholds
     gives the same threshold, and memory stays at :data:`MC_BLOCK_SAMPLES` samples). Each
     simulated record's maximum comes from a compiled one-pass loop
     (:mod:`~sysdiag.diagnosis.null_kernels`, bit for bit the numpy forms' value): a null of 600
-    records costs about its random draws (0.1-0.3 s where the numpy forms took 1-2.3 s).
+    records costs about its random draws (0.1-0.3 s where the numpy forms took 1-2.3 s). The
+    nulls are also kept on disk (:mod:`~sysdiag.diagnosis.null_cache`), so that a new process
+    (each ``sysdiag diagnose``, each fleet worker) reads them instead of simulating them.
 
     Records longer than :data:`NULL_MAX_SAMPLES` use the null of that length, scaled: the
     CUSUM's maximum over ``m`` post-warm-up samples has ``P(M > h) ~ m K exp(-h)`` (its excursions
@@ -57,6 +59,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from sysdiag.diagnosis.null_cache import cached_null
 from sysdiag.diagnosis.null_kernels import null_kernels
 from sysdiag.diagnosis.residuals import Residuals, tail_p, tail_threshold
 from sysdiag.diagnosis.types import DetectorResult
@@ -167,6 +170,11 @@ def _record_maxima(kernel, blocks, *args) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _cusum_null(n: int, warm: int, rho: float, nu: float, runs: int, seed: int) -> np.ndarray:
+    key = (n, warm, float(rho), float(nu), runs, seed)
+    return cached_null("cusum", key, runs, lambda: _simulate_cusum_null(*key))
+
+
+def _simulate_cusum_null(n: int, warm: int, rho: float, nu: float, runs: int, seed: int):
     kernels = null_kernels()
     if kernels is not None:
         blocks = white_records(seed, runs, n, runs)
@@ -277,6 +285,11 @@ def glr_surface(e: np.ndarray, edges: np.ndarray, seg: int) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _glr_null(n: int, seg: int, runs: int, seed: int) -> np.ndarray:
+    key = (n, seg, runs, seed, GLR_MAX_BLOCKS)
+    return cached_null("glr", key, runs, lambda: _simulate_glr_null(n, seg, runs, seed))
+
+
+def _simulate_glr_null(n: int, seg: int, runs: int, seed: int) -> np.ndarray:
     edges = _grid(n)
     kernels = null_kernels()
     if kernels is not None:
