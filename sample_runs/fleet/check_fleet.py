@@ -2,8 +2,9 @@
 
     python check_fleet.py runs/fleet/truth.csv runs/out/fleet.h5
 
-Prints the score (faults found with the right kind, interval coverage, false alarms of the
-healthy records against the binomial bound at 1 %) and exits 1 when any check fails.
+Prints the score (faults found with the right kind; the intervals that miss the truth and the
+false alarms of the healthy records, each against its binomial bound at 1 %) and exits 1 when
+any check fails.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ def main(truth_path: str, table_path: str) -> int:
     print(
         f"injected faults: {score['faulty_records']}, found {score['found']}, "
         f"right kind {score['right_kind']}, interval holds the truth in "
-        f"{score['covered']} ({100 * score['coverage']:.1f} %, required 95 %)"
+        f"{score['covered']} ({100 * score['coverage']:.1f} %): {score['interval_misses']} "
+        f"miss(es), chance exceeds {score['interval_miss_bound']} for 95 % intervals in 1 % "
+        "of fleets"
     )
     print(
         f"healthy records: {score['healthy_records']}, false alarms {score['false_alarms']} "

@@ -1,8 +1,10 @@
 """Issue 16's acceptance run: 200 simulated nozzle units on Dask (slow).
 
 * on the local cluster of 2 workers: every injected fault found with the right kind, the
-  intervals hold the truth in at least 95 % of the faulty units, the healthy units with no more
-  false alarms than the binomial bound at 1 %, exit 1, the summary table printed;
+  intervals that miss the truth and the false alarms of the healthy units each within their
+  binomial bound at 1 % (for 95 % intervals and 20 faults: at most 4 misses; see
+  :func:`sysdiag.fleet.design.score_fleet` for why not ">= 95 % of the units"), exit 1, the
+  summary table printed;
 * against a scheduler started here (``dask scheduler`` and two ``dask worker`` processes on
   127.0.0.1), one worker killed mid-run: the run completes with byte-identical artifacts.
 """
@@ -33,7 +35,6 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs" / "nozzle.yaml"
 BIN = Path(sys.executable).parent
 N_UNITS, N_FAULTS, SEED = 200, 20, 1
-COVERAGE_MIN = 0.95
 KILL_AFTER_UNITS = 20  # kill a worker once this many units are done (10 %)
 START_TIMEOUT_S, RUN_TIMEOUT_S = 120, 1800
 
@@ -65,7 +66,7 @@ def test_200_units_on_the_local_cluster(fleet200):
     score = score_fleet(rows, fleet200.truth)
     assert score["faulty_records"] == N_FAULTS
     assert score["missed"] == [] and score["wrong"] == []
-    assert score["coverage"] >= COVERAGE_MIN, score
+    assert score["interval_misses"] <= score["interval_miss_bound"], score
     assert score["false_alarms"] <= score["false_alarm_bound"], score
     assert score["errors"] == 0 and score["ok"]
 

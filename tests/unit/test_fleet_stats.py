@@ -119,5 +119,22 @@ def test_score_fleet_counts_found_kind_and_coverage():
     score = score_fleet(rows, truth)
     assert (score["found"], score["right_kind"], score["covered"]) == (1, 1, 1)
     assert score["false_alarms"] == 0 and score["ok"]
-    rows[0]["ci_high"] = -5.1  # the interval misses the truth
-    assert score_fleet(rows, truth)["coverage"] == 0.0 and not score_fleet(rows, truth)["ok"]
+    rows[0]["ci_high"] = -5.1  # the interval misses the truth: one miss in one is chance
+    missed = score_fleet(rows, truth)
+    assert missed["coverage"] == 0.0 and missed["interval_misses"] == 1
+    assert missed["interval_miss_bound"] == 1 and missed["ok"]
+
+
+def test_score_fleet_bounds_interval_misses_binomially():
+    """20 faults with 95 % intervals: Binomial(20, 0.05) exceeds 4 misses with probability
+    0.0026 and 3 with 0.016, so 4 misses pass and 5 fail at the 1 % level."""
+    truth, rows = {}, []
+    for i in range(20):
+        truth[f"u{i}"] = {"fault_kind": "stiffness", "accepted_kinds": ("stiffness",),
+                          "truth_percent": -4.0, "fault_records": ["day1.h5"]}  # fmt: skip
+        rows.append({**_row(f"u{i}", "fault", 1e-9), "fault_kind": "stiffness",
+                     "ci_low": -4.2 if i >= 4 else -3.9, "ci_high": -3.8})  # fmt: skip
+    score = score_fleet(rows, truth)
+    assert (score["interval_misses"], score["interval_miss_bound"]) == (4, 4) and score["ok"]
+    rows[4]["ci_low"] = -3.9
+    assert not score_fleet(rows, truth)["ok"]

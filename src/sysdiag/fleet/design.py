@@ -34,6 +34,8 @@ ACCEPTED_KINDS = {
     "sensor_gain": ("sensor_gain", "sensor_or_actuator_gain"),
     "actuator_gain": ("actuator_gain", "sensor_or_actuator_gain"),
 }
+#: Confidence level of the size intervals that a fleet diagnosis reports.
+INTERVAL_LEVEL = 0.95
 #: Spreads are clipped at this many standard deviations (no negative mass).
 CLIP_SIGMAS = 3.0
 
@@ -173,8 +175,18 @@ def score_fleet(rows: list[dict], truth: dict[str, dict], level: float = 0.01) -
         ``right_kind``, ``covered`` (the interval holds the truth), ``coverage``
         (``covered / faulty_records``), ``healthy_records``, ``false_alarms``,
         ``false_alarm_bound`` (binomial at ``level``), ``errors``, ``missed`` and ``wrong``
-        (unit/record lists), ``ok`` (every fault found with the right kind, coverage at least
-        0.95, false alarms within the bound, no error).
+        (unit/record lists), ``interval_misses`` (intervals of rightly named faults that miss
+        the truth) and ``interval_miss_bound`` (the misses that chance exceeds with probability
+        ``level`` when the intervals cover with probability :data:`INTERVAL_LEVEL`), ``ok``
+        (every fault found with the right kind, interval misses and false alarms within their
+        binomial bounds, no error).
+
+    Notes
+    -----
+    The intervals are checked as the false alarms are, against a binomial bound, not by
+    ``coverage >= 0.95``: intervals that cover with probability exactly 0.95 give 18 or fewer
+    of 20 in 26 % of fleets (``1 - P(19) - P(20)``), so a fixed 95 % line would fail a
+    calibrated estimator one run in four. ``coverage`` is reported beside the bound.
     """
     from sysdiag.fleet.stats import chance_alarm_bound
 
@@ -206,6 +218,8 @@ def score_fleet(rows: list[dict], truth: dict[str, dict], level: float = 0.01) -
     alpha = sum(rates) / len(rates) if rates else 0.0
     bound = chance_alarm_bound(healthy, alpha, level) if healthy else 0
     coverage = covered / faulty if faulty else 1.0
+    misses = right - covered
+    miss_bound = chance_alarm_bound(right, 1.0 - INTERVAL_LEVEL, level) if right else 0
     return {
         "faulty_records": faulty,
         "found": found,
@@ -218,5 +232,7 @@ def score_fleet(rows: list[dict], truth: dict[str, dict], level: float = 0.01) -
         "errors": errors,
         "missed": missed,
         "wrong": wrong,
-        "ok": right == faulty and coverage >= 0.95 and false_alarms <= bound and not errors,
+        "interval_misses": misses,
+        "interval_miss_bound": miss_bound,
+        "ok": right == faulty and misses <= miss_bound and false_alarms <= bound and not errors,
     }
