@@ -28,13 +28,9 @@ This module is the one home of the numba helper for these estimators (:func:`ker
 from __future__ import annotations
 
 import types
+from functools import lru_cache
 
 import numpy as np
-
-try:  # a default dependency, but the plain-Python path must keep working without it
-    import numba
-except ImportError:  # pragma: no cover - depends on the environment
-    numba = None
 
 #: Samples per block of the compiled kernels (a few channels of it stay in L1/L2 cache).
 JIT_BLOCK = 4096
@@ -226,9 +222,21 @@ _LOOPS = {
 _JIT_KERNELS: dict = {}
 
 
+@lru_cache(maxsize=1)
+def _numba():
+    """The numba module, imported on first need (about half a second, which a run of short
+    records that uses the plain-Python kernels never pays), or None when it is missing: a
+    default dependency, but the plain-Python path must keep working without it."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - depends on the environment
+        return None
+    return numba
+
+
 def numba_available() -> bool:
     """Whether ``numba`` is importable (the compiled kernels can be used)."""
-    return numba is not None
+    return _numba() is not None
 
 
 def use_jit(jit: bool | None, n_samples: int | None = None) -> bool:
@@ -249,8 +257,8 @@ def use_jit(jit: bool | None, n_samples: int | None = None) -> bool:
     """
     if jit is None:
         big = n_samples is None or n_samples >= JIT_MIN_SAMPLES
-        return numba is not None and big
-    if jit and numba is None:
+        return big and numba_available()
+    if jit and not numba_available():
         raise RuntimeError("numba is not installed")
     return bool(jit)
 
@@ -287,6 +295,7 @@ def compile_kernel(fn, loops: dict, fastmath: bool = True):
         numba not installed.
     """
     use_jit(True)
+    numba = _numba()
     key = (fn.__module__, fn.__qualname__, fastmath)
     flags = FASTMATH if fastmath else False
     if key not in _JIT_KERNELS:
