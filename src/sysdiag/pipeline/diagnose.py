@@ -5,6 +5,12 @@ covariance) before anything is computed, and the outputs are written only once e
 succeeded, each atomically: a run that fails (exit 2 or 3) leaves no file behind. The plots are
 written before the artifact, so the artifact's presence means the run completed.
 
+A record of more than one diagnosis window (:func:`sysdiag.diagnosis.windowed.is_windowed`:
+from 1.25 :data:`~sysdiag.diagnosis.windowed.WINDOW_SAMPLES` on) is not loaded: it is checked
+in one streamed pass (every block, as a whole read checks the file) and diagnosed a window at a
+time from the file through :class:`~sysdiag.artifacts.stream.RecordStream`, so the memory stays
+that of one window. Calibration reads its healthy records whole.
+
 Calibration (``calibrate=True``) writes a copy of the baseline model artifact with the
 ``diagnosis_calibration`` block in its ``info`` (see :mod:`sysdiag.diagnosis.calibration`) and
 an envelope listing the baseline and the healthy records; diagnosing against that copy uses it.
@@ -26,10 +32,12 @@ from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.artifacts.model_io import read_model, write_model
+from sysdiag.artifacts.stream import RecordStream
 from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.diagnosis.config import DiagnoseConfig
-from sysdiag.diagnosis.diagnose import check_baseline, check_compatible, diagnose
+from sysdiag.diagnosis.diagnose import check_baseline, check_compatible
 from sysdiag.diagnosis.param_change import refit_config
+from sysdiag.diagnosis.windowed import WINDOW_SAMPLES, diagnose_records, is_windowed, window_plan
 from sysdiag.errors import UsageError
 
 
@@ -47,6 +55,20 @@ def _checked_outputs(out_path, plot_dir, calibrate: bool) -> None:
     check_output_file(out_path, JSON_SUFFIXES, kind)
     if plot_dir is not None:
         check_plot_folder(plot_dir)
+
+
+def _open_record(path, model, icfg, window: int = WINDOW_SAMPLES):
+    """A record read whole, or, longer than one window, a checked :class:`RecordStream`."""
+    stream = RecordStream(path)
+    if not is_windowed(stream.n_samples, window):
+        data = read_dataset(path)
+        check_compatible(model, data, icfg, Path(path).as_posix())
+        return data
+    first = window_plan(stream.n_samples, window)[0]
+    check_compatible(model, stream.read(first.start, first.stop), icfg, Path(path).as_posix())
+    for _ in stream.blocks():  # every block checked (values, time steps) before any work
+        pass
+    return stream
 
 
 def run_diagnose(
@@ -93,13 +115,14 @@ def run_diagnose(
     model, envelope = read_model(baseline_path)
     check_baseline(model, str(baseline_path))
     icfg = refit_config(model, envelope)
-    records = [(Path(p).as_posix(), read_dataset(p)) for p in data_paths]
-    for name, data in records:
-        check_compatible(model, data, icfg, name)
     inputs = [config_path, baseline_path, *data_paths]
     if calibrate:
+        records = [(Path(p).as_posix(), read_dataset(p)) for p in data_paths]
+        for name, data in records:
+            check_compatible(model, data, icfg, name)
         return _calibrate(model, envelope, records, dcfg, cfg, out_path, inputs)
-    diag = diagnose(model, records, dcfg, envelope)
+    records = [(Path(p).as_posix(), _open_record(p, model, icfg)) for p in data_paths]
+    diag = diagnose_records(model, records, dcfg, envelope, WINDOW_SAMPLES)
     if progress is not None:
         progress(len(records), len(records))
     section = {"system": dump_section(cfg.system), "diagnose": dump_section(dcfg)}
