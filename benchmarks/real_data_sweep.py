@@ -12,7 +12,9 @@ Several outputs: the RMS over all outputs' samples.
 
 Run: ``.venv/bin/python benchmarks/real_data_sweep.py [--quick] [--only NAME]``. Prints one
 table per data set (best of each family) and the summary table of benchmarks/README.md.
-``--quick`` narrows the sweep (fewer orders, ``nk`` 1 only) for a smoke run.
+``--quick`` narrows the sweep (fewer orders, ``nk`` 1 only) for a smoke run. The sweep's rows
+of each data set are saved in ``CACHE``; ``--reuse-sweep`` reads them instead of refitting (to
+rerun the automatic mode alone after a change to it), ``--no-auto`` runs the sweep alone.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 from sysdiag.data import Channel, IOData
 
 DATA = Path("/work/shared/data")
+CACHE = Path("/tmp/real_data_sweep")
 #: name -> (file, input columns, output columns, sample time, note)
 SETS = {
     "dryer": ("daisy_dryer/dryer.dat", [0], [1], 0.08, ""),
@@ -158,6 +161,20 @@ def auto(train: IOData, test: IOData) -> dict:
     }
 
 
+def _sweep_rows(name: str, train: IOData, test: IOData, quick: bool, reuse: bool):
+    """The sweep's rows and seconds, from ``CACHE`` when `reuse` and cached, else fitted."""
+    path = CACHE / f"{name}{'_quick' if quick else ''}.json"
+    if reuse and path.exists():
+        cached = json.loads(path.read_text())
+        return cached["rows"], cached["sweep_s"]
+    t0 = time.perf_counter()
+    rows = sweep(train, test, quick)
+    sweep_s = time.perf_counter() - t0
+    CACHE.mkdir(exist_ok=True)
+    path.write_text(json.dumps({"rows": rows, "sweep_s": sweep_s}))
+    return rows, sweep_s
+
+
 def _label(row: dict) -> str:
     o = row["orders"]
     return row["family"].upper() + "(" + ",".join(f"{k}={v}" for k, v in o.items()) + ")"
@@ -167,13 +184,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--only", action="append")
+    parser.add_argument("--reuse-sweep", action="store_true")
+    parser.add_argument("--no-auto", action="store_true")
     args = parser.parse_args()
     summary = []
     for name in args.only or SETS:
         train, test = load(name)
-        t0 = time.perf_counter()
-        rows = sweep(train, test, args.quick)
-        sweep_s = time.perf_counter() - t0
+        rows, sweep_s = _sweep_rows(name, train, test, args.quick, args.reuse_sweep)
+        if args.no_auto:
+            continue
         a = auto(train, test)
         ok = [r for r in rows if math.isfinite(r["rms"])]
         best = min(ok, key=lambda r: r["rms"])

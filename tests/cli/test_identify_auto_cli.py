@@ -67,6 +67,7 @@ def test_no_flags_pipeline_gives_m_k_c_and_a_working_baseline(nozzle, sysdiag):
     r = sysdiag("identify", recs["estimation"], "-o", model)
     assert r.code == EXIT_OK, r.err
     assert "automatic structure choice" in r.out and nozzle["label"] in r.out
+    assert "penalised" in r.out and "in-sample" in r.out  # the table says how it scored
     art = json.loads(model.read_text())
     (inp,), (out,) = art["inputs"], art["outputs"]
     assert (inp["unit"], inp["quantity"]) == ("N", "force")
@@ -99,6 +100,7 @@ def test_json_summary_carries_the_candidates(nozzle, sysdiag):
     statuses = {c["status"] for c in auto["candidates"]}
     assert "ok" in statuses and "summary" in statuses
     assert auto["delay"]["nk"] == (0 if "nk=0" in nozzle["label"] else 1)
+    assert auto["scheme"] == "penalised" and "BIC factor" in auto["rule"]
 
 
 def test_candidates_flag_narrows_and_checks_names(nozzle, sysdiag):
@@ -108,6 +110,13 @@ def test_candidates_flag_narrows_and_checks_names(nozzle, sysdiag):
     out = json.loads(r.out)
     assert {c["structure"] for c in out["info"]["auto"]["candidates"]} <= {"arx", "moesp"}
     assert out["structure"] in ("arx", "ss")
+    old = sysdiag(
+        "identify", data, "--candidates", "arx", "--set", "identify.auto.scheme=holdout",
+        "-o", tmp / "h.json", "--json",
+    )  # fmt: skip
+    assert old.code == EXIT_OK, old.err
+    auto = json.loads(old.out)["info"]["auto"]
+    assert auto["scheme"] == "holdout" and "held out" in auto["holdout"]
     bad = sysdiag("identify", data, "--candidates", "oe,ssest", "-o", tmp / "x.json")
     assert bad.code == EXIT_USAGE and "candidates" in bad.err
     assert not (tmp / "x.json").exists()

@@ -7,6 +7,7 @@ ARMAX and a BJ plant with coloured equation noise.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,7 +107,8 @@ def test_auto_finds_the_oe_plant_and_records_why():
     true = np.sort_complex(np.roots(OE2["f"]))
     assert np.max(np.abs(poles - true) / np.abs(true)) < POLE_TOL
     assert info["chosen"] == "OE nb=2 nf=2 nk=1" and info["delay"]["nk"] == 1
-    assert "held out" in info["holdout"] and "fewest parameters" in info["rule"]
+    assert info["scheme"] == "penalised" and "fitted on all the data" in info["holdout"]
+    assert "BIC factor" in info["rule"] and "fewest parameters" in info["rule"]
     win = _selected(model)
     ok = [r for r in info["candidates"] if r["status"] == "ok"]
     assert win["score"] <= min(r["score"] for r in ok) * (1 + AutoConfig().tolerance)
@@ -128,11 +130,54 @@ def test_auto_choice_simulates_as_well_as_the_true_structure(make, structure, or
     data = make(6000, seed=4)
     cfg = IdentifyConfig()
     model = fit(data, cfg).model
-    split = make_split([data], cfg.auto.holdout)
+    split = make_split([data], cfg.auto.holdout, cfg.auto.scheme)
     true_cfg = IdentifyConfig(structure=structure, **orders)
     _, _, true_score = score_model(fit_pem(split.est, true_cfg), split)
     win = _selected(model)
     assert win["score"] <= HELDOUT_RATIO * true_score, (win["label"], win["score"], true_score)
+
+
+#: A robot-arm-like OE(4,4,1) plant: two lightly damped modes, driven by a linear sine sweep.
+SWEPT = {
+    "b": [0.2, -0.1, 0.15, 0.05],
+    "f": np.poly([0.95 * np.exp(1j * s * 0.3) for s in (1, -1)]
+                 + [0.9 * np.exp(1j * s * 1.2) for s in (1, -1)]).real,
+}  # fmt: skip
+#: Free-run NRMSE of the choice on a fresh noise-free sweep against the true structure's fit.
+SWEPT_RATIO = 1.05
+#: The end-of-record hold-out's choice on the sweep is worse than the penalised one by more.
+HOLDOUT_WORSE = 5.0
+
+
+def _swept_record(n, seed, snr_db=30.0):
+    from scipy.signal import chirp
+
+    rng = np.random.default_rng(seed)
+    u = chirp(np.arange(n), 0.005, n, 0.45, method="linear")
+    y0 = lfilter(np.r_[0.0, SWEPT["b"]], SWEPT["f"], u)
+    y = y0 + rng.standard_normal(n) * y0.std() * 10 ** (-snr_db / 20)
+    return IOData(u[:, None], y[:, None], 1.0), y0
+
+
+def test_swept_input_the_penalised_scheme_finds_the_plant():
+    """The robot arm's failure (issue 14): on a sine sweep the held-out end of the record holds
+    frequencies the estimation part never saw, and the end hold-out chose a model that
+    simulates badly; fitted on all of it and penalised, the true OE structure wins."""
+    from sysdiag.model.simulate import simulate
+
+    data, _ = _swept_record(1000, seed=1)
+    fresh, y0 = _swept_record(1000, seed=2)
+
+    def nrmse(model):
+        return float(np.linalg.norm(simulate(model, fresh.u)[:, 0] - y0) / np.linalg.norm(y0))
+
+    auto = AutoConfig(candidates=["arx", "oe"], max_order=4)
+    model = fit(data, IdentifyConfig(auto=auto)).model
+    assert model.info["auto"]["chosen"] == "OE nb=4 nf=4 nk=1"
+    truth = fit(data, IdentifyConfig(structure="oe", nb=4, nf=4, nk=1)).model
+    assert nrmse(model) <= SWEPT_RATIO * nrmse(truth)
+    old = fit(data, IdentifyConfig(auto=auto.model_copy(update={"scheme": "holdout"}))).model
+    assert nrmse(old) > HOLDOUT_WORSE * nrmse(model)
 
 
 def test_candidates_narrow_the_search():
@@ -173,16 +218,22 @@ def test_the_time_budget_skips_candidates_but_keeps_a_model():
     assert model.structure == "arx"  # only the ARX grid ran before the budget was spent
 
 
-def test_several_records_hold_out_the_last():
+@pytest.mark.parametrize(("scheme", "described"), [
+    ("penalised", "free-run NRMSE over every record"), ("holdout", "record 2 of 2"),
+])  # fmt: skip
+def test_several_records(scheme, described):
     recs = [_oe_record(OE2, 1500, seed=s) for s in (6, 7)]
-    model = fit(recs, IdentifyConfig()).model
-    assert model.info["auto"]["holdout"].startswith("record 2 of 2")
+    model = fit(recs, IdentifyConfig(auto=AutoConfig(scheme=scheme))).model
+    assert described in model.info["auto"]["holdout"]
+    assert model.info["auto"]["scheme"] == scheme
     assert model.structure == "oe" and model.info["n_records"] == 2
 
 
-def test_auto_needs_a_record_long_enough_to_split():
+def test_auto_needs_a_record_long_enough():
+    with pytest.raises(EstimationError, match="too few to choose"):
+        fit(_oe_record(OE2, 60, seed=8), IdentifyConfig())
     with pytest.raises(EstimationError, match="too short to hold out"):
-        fit(_oe_record(OE2, 100, seed=8), IdentifyConfig())
+        fit(_oe_record(OE2, 100, seed=8), IdentifyConfig(auto=AutoConfig(scheme="holdout")))
 
 
 def test_auto_on_two_inputs():
@@ -286,3 +337,33 @@ def test_a_subspace_order_above_max_order_still_gives_pem_candidates():
     assert len(pem) == 3 * 3 * len(delays)
     assert {r["orders"]["nf"] for r in pem if r["structure"] == "oe"} == {2, 3, 4}
     assert _selected(model)["structure"] != "moesp" or model.ss.A.shape[0] == 9
+
+
+# -- a real recording (issue 14, Done-when 1) --
+
+ROBOT_ARM = Path(__file__).resolve().parents[2].parent / "shared/data/daisy_robot_arm/robot_arm.dat"
+#: Free-run test RMS of the best of benchmarks/real_data_sweep.py's 476 models on the robot arm
+#: (OE nb=6 nf=5 nk=0 on the mean-removed first half, simulated over the second half from rest;
+#: benchmarks/README.md, "Real-data sweep").
+ROBOT_ARM_SWEEP_BEST = 0.03173
+#: ARX(2,2,1), the old default, on the same split.
+ROBOT_ARM_ARX221 = 0.2673
+#: Issue 14's target: the automatic choice within 5 % of the sweep's best.
+SWEEP_RATIO = 1.05
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not ROBOT_ARM.exists(), reason="shared DaISy robot arm recording absent")
+def test_robot_arm_auto_is_within_5_percent_of_the_sweep_best():
+    """The robot arm's sine sweep defeated the end-of-record hold-out (ratio 1.39)."""
+    from sysdiag.model.simulate import simulate
+
+    a = np.loadtxt(ROBOT_ARM)
+    n = a.shape[0] // 2
+    train = IOData(a[:n, [0]], a[:n, [1]], 1.0)
+    u_test, y_test = a[n : 2 * n, [0]], a[n : 2 * n, [1]]
+    # A budget no load can spend: the test is of the scheme, not of the machine's speed.
+    model = fit(train, IdentifyConfig(auto=AutoConfig(budget_s=600.0))).model
+    rms = float(np.sqrt(np.mean((y_test - simulate(model, u_test)) ** 2)))
+    assert rms <= SWEEP_RATIO * ROBOT_ARM_SWEEP_BEST, (model.info["auto"]["chosen"], rms)
+    assert rms < ROBOT_ARM_ARX221

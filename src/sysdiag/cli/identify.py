@@ -210,13 +210,15 @@ def identify(
     --allow-unconverged (identify.allow_unconverged) keeps it with a warning.
 
     With neither a structure nor orders (identify.structure: auto, the default) the model is
-    chosen: ARX over an order grid, MOESP, and OE, ARMAX, BJ by PEM are fitted to the first
-    70 % of the record (identify.auto.holdout; with several records, all but the last) and
-    the one with the fewest parameters whose free-run RMS on the rest is within 2 % of the
-    best (identify.auto.tolerance) is refitted on all the data. The candidates table and the
-    reason are printed and stored in the model (info.auto); identify.auto.budget_s (30 s)
-    bounds the search. Orders given without a structure still mean ARX. --grid searches the
-    orders of the named structure (ARX, IV, OE, ARMAX, BJ; alone: ARX).
+    chosen: ARX over an order grid, MOESP, and OE, ARMAX, BJ by PEM are fitted to all the
+    data and scored by their free-run NRMSE times the BIC factor exp(d ln(N) / (2 N)) (N
+    samples, d parameters); the one with the fewest parameters within 5 % of the best
+    (identify.auto.tolerance) is kept (identify.auto.scheme=holdout: fitted to the first 70 %
+    of the record, identify.auto.holdout, scored on the rest, the winner refitted). The
+    candidates table and the reason are printed and stored in the model (info.auto);
+    identify.auto.budget_s (30 s) bounds the search. Orders given without a structure still
+    mean ARX. --grid searches the orders of the named structure (ARX, IV, OE, ARMAX, BJ;
+    alone: ARX).
 
     \b
     A model chosen automatically, and the same among OE and ARX only:

@@ -2,32 +2,39 @@
 
 The rule, in the order it runs:
 
-1. **Hold-out.** One record: its last ``auto.holdout`` fraction (default 30 %) is held out and
-   every candidate is estimated on the rest. Several records: the last one is held out and the
-   others estimate.
+1. **Scheme** (``auto.scheme``, see :mod:`~sysdiag.identify.auto_score`). ``penalised`` (the
+   default): every candidate is estimated on all the data. ``holdout``: one record's last
+   ``auto.holdout`` fraction (default 30 %) is held out and every candidate is estimated on
+   the rest; several records: the last one is held out and the others estimate.
 2. **Delay.** ``identify.nk`` when given (``--nk`` or ``--estimate-delay``), otherwise
    :func:`~sysdiag.identify.order.estimate_delay` per input on the estimation part (1 when no
    impulse-response coefficient is significant). The ARX grid also tries the delays one below
    and one above it (and 1, so that ARX(2,2,1) is always a candidate); when the grid's best
-   ARX model has another delay, the PEM families are also tried at that one, after the first
-   (``info["auto"]["delay"]["pem_nk"]``).
+   ARX model has another delay, the PEM families are tried at that one first and at the
+   impulse response's second (``info["auto"]["delay"]["pem_nk"]``).
 3. **Candidates** (``auto.candidates`` narrows the families), cheapest first: the ARX grid
    (``na, nb`` in ``1 .. 2 max_order``, all solved from one QR per delay), MOESP with the order
    of the largest singular-value gap, then OE, ARMAX and BJ by PEM (their own IV/ARX start) at
    four orders of ``n, n + 1, n - 1, n + 2, n - 2`` around the MOESP order ``n`` (capped at
    ``auto.max_order``; MOESP is also refitted at that order when its singular values point
-   higher), all three families at one order before the next order.
-4. **Score.** Free-run simulation of the held-out part from the whole record (one record: the
-   simulation runs from the record's start, so the held-out part starts from the true state;
-   a held-out record is simulated from rest and its transient dropped), as the NRMSE
-   ``||y - y_sim|| / ||y - mean(y)||`` averaged over outputs.
-5. **Choice.** Among the candidates whose score is within ``auto.tolerance`` (default 2 %,
+   higher): every OE candidate first, then ARMAX, then BJ (the slowest, and on the shared
+   real recordings the family that won least often), so that a spent budget skips BJ first.
+4. **Score.** The free-run NRMSE ``||y - y_sim|| / ||y - mean(y)||`` averaged over outputs.
+   ``penalised``: every record simulated from rest and scored from its first sample, each
+   output's NRMSE times ``exp(d ln(N) / (2 N))`` (BIC's penalty on the NRMSE's scale, ``N``
+   scored samples, ``d`` the parameters per output). ``holdout``: the held-out part,
+   simulated from the record's start so that it starts from the true state (a held-out
+   record: from rest, its transient dropped).
+5. **Choice.** Among the candidates whose score is within ``auto.tolerance`` (default 5 %,
    relative) of the best one, the one with the fewest parameters (then the lower score). A
    candidate that fails (singular Jacobian, too few samples), has a pole outside the unit circle
    or simulates to non-finite values stays in the table with a note and cannot win; a PEM search
    that stopped without converging is scored as it stopped, with a note.
 6. **Refit** of the winner on all the data (its orders fixed); if that refit fails or does not
-   converge the next candidate by the same rule is refitted instead.
+   converge the next candidate by the same rule is refitted instead. ``penalised``: a PEM
+   winner is already fitted on all the data and is kept as it is (if it did not converge, the
+   next candidate is taken); ARX and MOESP winners are refitted (cheap, and the refit gives
+   them their covariance).
 
 The search stops starting candidates when ``auto.budget_s`` seconds have passed (a PEM search in
 progress is stopped too); those candidates are listed as skipped. The refit comes on top.
@@ -66,10 +73,20 @@ PEM_ORDERS = 4
 DEFAULT_ORDER = 2
 #: Pole radius above which a candidate counts as unstable.
 STABLE_RADIUS = 1.0
-RULE = (
-    "free-run NRMSE on the held-out data; the candidate with the fewest parameters within "
-    "{tol:.0%} of the best, refitted on all the data"
-)
+RULES = {
+    "penalised": (
+        "free-run NRMSE over the estimation data times the BIC factor exp(d ln(N) / (2 N)); "
+        "the candidate with the fewest parameters within {tol:.0%} of the best"
+    ),
+    "holdout": (
+        "free-run NRMSE on the held-out data; the candidate with the fewest parameters within "
+        "{tol:.0%} of the best, refitted on all the data"
+    ),
+}
+#: What the score of each scheme is called in the reason.
+SCORE_NAMES = {"penalised": "penalised free-run NRMSE", "holdout": "held-out NRMSE"}
+#: Families whose candidate fit on all the data (scheme ``penalised``) is the final model.
+KEPT_FAMILIES = ("oe", "armax", "bj")
 
 ProgressFn = Callable[[int, int | None], None]
 
@@ -84,16 +101,17 @@ def fit_auto(
     progress: ProgressFn | None = None,
     threads: int | None = None,
 ) -> Model:
-    """Choose the structure and orders on held-out data and refit the choice on all of it.
+    """Choose the structure and orders by the scheme's free-run score; the choice on all the data.
 
     Parameters
     ----------
     records : list of IOData
-        Preprocessed estimation records (several: the last one is held out).
+        Preprocessed estimation records (scheme ``holdout`` with several: the last one is
+        held out).
     cfg : IdentifyConfig
-        ``auto`` (candidates, holdout, budget_s, tolerance, max_order), ``nk`` (fixed delay),
-        ``order`` (fixed subspace order), and the estimator options shared by the candidates
-        (``max_iter``, ``tol``, ``init``, ``ridge``, ``block_rows``).
+        ``auto`` (candidates, scheme, holdout, budget_s, tolerance, max_order), ``nk`` (fixed
+        delay), ``order`` (fixed subspace order), and the estimator options shared by the
+        candidates (``max_iter``, ``tol``, ``init``, ``ridge``, ``block_rows``).
     progress : callable, optional
         ``progress(done, total)`` over the candidates.
     threads : int, optional
@@ -102,11 +120,14 @@ def fit_auto(
     Returns
     -------
     Model
-        The refitted winner, its own structure (``arx``, ``oe``, ``armax``, ``bj`` or ``ss``),
-        with ``info["auto"]``: ``rule``, ``holdout``, ``delay``, ``budget_s``, ``elapsed_s``,
-        ``candidates`` (rows: ``structure``, ``label``, ``orders``, ``n_params``,
-        ``heldout_rms`` and ``heldout_fit`` per output, ``score``, ``time_s``, ``status``
-        (``ok``, ``failed``, ``excluded``, ``skipped``, ``summary``), ``note``, ``selected``),
+        The winner fitted on all the data, its own structure (``arx``, ``oe``, ``armax``,
+        ``bj`` or ``ss``), with ``info["auto"]``: ``scheme``, ``rule``, ``holdout`` (what was
+        fitted and scored), ``delay``, ``budget_s``, ``elapsed_s``, ``candidates`` (rows:
+        ``structure``, ``label``, ``orders``, ``n_params``, ``heldout_rms`` and
+        ``heldout_fit`` per output (the RMS and fit % of the scored part: the estimation data
+        itself under ``penalised``), ``score`` (the scheme's, with its penalty), ``time_s``,
+        ``status`` (``ok``, ``failed``, ``excluded``, ``skipped``, ``summary``), ``note``,
+        ``selected``),
         ``chosen`` (the winner's label) and ``reason``.
 
     Raises
@@ -127,7 +148,7 @@ def _search(records: list[IOData], cfg: IdentifyConfig, progress, threads) -> Mo
         raise ConfigError("identify.auto.candidates is empty", hint="name at least one family")
     t0 = time.perf_counter()
     est = _Estimate(threads)
-    split = make_split(records, auto.holdout)
+    split = make_split(records, auto.holdout, auto.scheme)
     nu = records[0].u.shape[1]
     delay, delay_source = _delays(split.est, cfg, nu)
     rows: list[dict] = []
@@ -146,9 +167,9 @@ def _search(records: list[IOData], cfg: IdentifyConfig, progress, threads) -> Mo
         arx_rows, best_arx_na, best_arx_nk = _arx_candidates(split, cfg, delay)
         rows += arx_rows
         if best_arx_nk is not None and cfg.nk is None:
-            # The grid's held-out choice of the delay (it tries the estimate and its
-            # neighbours) can differ from the impulse response's: the PEM families are tried
-            # at both (robot arm: the impulse response says 1, the held-out data 0, and OE
+            # The grid's choice of the delay (it tries the estimate and its neighbours) can
+            # differ from the impulse response's: the PEM families are tried at both (robot
+            # arm: the impulse response says 1, the ARX grid 0, and OE
             # at nk = 0 is the sweep's best model).
             pem_delay = best_arx_nk
     # MOESP also gives the PEM candidates their order, so it runs (but cannot win) when only
@@ -169,19 +190,22 @@ def _search(records: list[IOData], cfg: IdentifyConfig, progress, threads) -> Mo
     if n0 is None:
         n0 = best_arx_na or DEFAULT_ORDER
     n0 = max(1, min(n0, auto.max_order))
-    plan = _pem_plan(families, n0, delay, auto.max_order)
-    if pem_delay != delay:
-        plan += _pem_plan(families, n0, pem_delay, auto.max_order)
+    delays = [pem_delay] if pem_delay == delay else [pem_delay, delay]
+    plan = _pem_plan(families, n0, delays, auto.max_order)
     for k, (fam, orders) in enumerate(plan):
         if progress is not None:
             progress(k, len(plan))
         rows.append(_run(fam, orders, split, cfg, est, tick, over))
-    model, winner, reason = _choose_and_refit(rows, records, est, auto.tolerance, cfg.bootstrap)
+    model, winner, reason = _choose_and_refit(
+        rows, records, est, auto.tolerance, cfg.bootstrap, split.scheme
+    )
     for r in rows:
         r.pop("_cfg", None)
+        r.pop("_model", None)
         r["selected"] = r is winner
     model.info["auto"] = {
-        "rule": RULE.format(tol=auto.tolerance),
+        "scheme": split.scheme,
+        "rule": RULES[split.scheme].format(tol=auto.tolerance),
         "holdout": split.description,
         "delay": {
             "nk": delay[0] if len(delay) == 1 else delay,
@@ -215,23 +239,31 @@ def _delays(est: list[IOData], cfg: IdentifyConfig, nu: int) -> tuple[list[int],
     return out, source
 
 
-def _pem_plan(families: list[str], n0: int, nk: list[int], max_order: int) -> list:
+def _pem_plan(families: list[str], n0: int, delays: list[list[int]], max_order: int) -> list:
+    """``(family, orders)`` of the PEM candidates: family by family (OE, ARMAX, BJ), each over
+    the orders around `n0` and, at each order, the delay vectors in `delays`' order."""
     orders = [n for n in (n0, n0 + 1, n0 - 1, n0 + 2, n0 - 2) if 1 <= n <= max_order]
     orders = orders[:PEM_ORDERS]
     plan = []
-    for n in orders:
-        # A delay of 0 means a biproper transfer: one more numerator coefficient.
-        nb = [n + 1 if k == 0 else n for k in nk]
-        nb_v = nb[0] if len(set(nb)) == 1 else nb
-        nk_v = nk[0] if len(set(nk)) == 1 else list(nk)
-        nf_v = n if len(nk) == 1 else [n] * len(nk)
-        spec = {
-            "oe": {"nb": nb_v, "nf": nf_v, "nk": nk_v},
-            "armax": {"na": n, "nb": nb_v, "nc": n, "nk": nk_v},
-            "bj": {"nb": nb_v, "nc": n, "nd": n, "nf": nf_v, "nk": nk_v},
-        }
-        plan += [(fam, spec[fam]) for fam in ("oe", "armax", "bj") if fam in families]
+    for fam in ("oe", "armax", "bj"):
+        if fam not in families:
+            continue
+        for n in orders:
+            plan += [(fam, _pem_orders(fam, n, nk)) for nk in delays]
     return plan
+
+
+def _pem_orders(fam: str, n: int, nk: list[int]) -> dict:
+    # A delay of 0 means a biproper transfer: one more numerator coefficient.
+    nb = [n + 1 if k == 0 else n for k in nk]
+    nb_v = nb[0] if len(set(nb)) == 1 else nb
+    nk_v = nk[0] if len(set(nk)) == 1 else list(nk)
+    nf_v = n if len(nk) == 1 else [n] * len(nk)
+    return {
+        "oe": {"nb": nb_v, "nf": nf_v, "nk": nk_v},
+        "armax": {"na": n, "nb": nb_v, "nc": n, "nk": nk_v},
+        "bj": {"nb": nb_v, "nc": n, "nd": n, "nf": nf_v, "nk": nk_v},
+    }[fam]
 
 
 def _candidate_cfg(cfg: IdentifyConfig, fam: str, orders: dict) -> IdentifyConfig:
@@ -280,27 +312,29 @@ def _run(fam: str, orders: dict, split: Split, cfg: IdentifyConfig, est, tick, o
         row["label"] = model_label(fam, row["orders"])
         row["_cfg"] = c.model_copy(update={"order": row["orders"]["order"]})
     _assess(row, model, split)
+    if split.penalised and fam in KEPT_FAMILIES and row["status"] == "ok":
+        row["_model"] = model
     row["time_s"] = time.perf_counter() - t
     return row
 
 
 def _assess(row: dict, model: Model, split: Split) -> None:
-    """Fill the held-out scores of a fitted candidate, or exclude it with a note."""
+    """Fill the scores of a fitted candidate, or exclude it with a note."""
     row["n_params"] = int(model.fit.get("n_params") or model.parameter_vector().size)
     radius = pole_radius(model)
     if not radius < STABLE_RADIUS:
         _mark(row, "excluded", f"unstable model (largest pole radius {radius:.4g})")
         return
-    rms, fit, score = score_model(model, split)
+    rms, fit, score = score_model(model, split, row["n_params"])
     if not math.isfinite(score):
-        _mark(row, "excluded", "held-out simulation is not finite")
+        _mark(row, "excluded", "simulation is not finite, or too many parameters")
         return
-    # A search that stopped early (stalled, max_iter) is scored as it stopped: its held-out
-    # error is what counts here; only the refit of a winner has to converge.
+    # A search that stopped early (stalled, max_iter) is scored as it stopped: its error is
+    # what counts here; only the model kept (the refit of a winner) has to converge.
     note = (
         ""
         if model.info.get("converged", True)
-        else (f"not converged on the estimation part ({model.info.get('stop_reason')})")
+        else (f"not converged on the estimation data ({model.info.get('stop_reason')})")
     )
     row.update(heldout_rms=rms, heldout_fit=fit, score=score, status="ok", note=note)
 
@@ -322,7 +356,7 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _arx_candidates(split: Split, cfg: IdentifyConfig, delay: list[int]):
-    """Every ARX of the grid scored on the held-out part; the best few as rows, plus a summary."""
+    """Every ARX of the grid scored by the split; the best few as rows, plus a summary."""
     t = time.perf_counter()
     max_o = 2 * cfg.auto.max_order
     na_vals = nb_vals = list(range(1, max_o + 1))
@@ -351,7 +385,7 @@ def _arx_candidates(split: Split, cfg: IdentifyConfig, delay: list[int]):
             if not pole_radius(model) < STABLE_RADIUS:
                 n_bad += 1
                 continue
-            rms, fit, score = score_model(model, split)
+            rms, fit, score = score_model(model, split, cand["n_params"] * ny)
             if not math.isfinite(score):
                 n_bad += 1
                 continue
@@ -399,20 +433,21 @@ def _arx_model(first: IOData, blocks) -> Model:
 # -- choice and refit -----------------------------------------------------------------------------
 
 
-def _ranked(rows: list[dict], tol: float) -> list[dict]:
-    """Eligible candidates in the order of the rule (the winner first)."""
+def _ranked(rows: list[dict], tol: float) -> list[tuple[dict, dict]]:
+    """Eligible candidates in the order of the rule (the winner first), each with the best of
+    the candidates left when it was ranked (its tolerance band's reference)."""
     ok = [r for r in rows if r["status"] == "ok"]
     out = []
     while ok:
-        best = min(r["score"] for r in ok)
-        near = [r for r in ok if r["score"] <= best * (1 + tol)]
+        best = min(ok, key=lambda r: r["score"])
+        near = [r for r in ok if r["score"] <= best["score"] * (1 + tol)]
         pick = min(near, key=lambda r: (r["n_params"], r["score"]))
-        out.append(pick)
+        out.append((pick, best))
         ok.remove(pick)
     return out
 
 
-def _choose_and_refit(rows, records, est, tol, bootstrap: int):
+def _choose_and_refit(rows, records, est, tol, bootstrap: int, scheme: str):
     ranked = _ranked(rows, tol)
     if not ranked:
         notes = "; ".join(f"{r['label']}: {r['note']}" for r in rows if r["note"])
@@ -420,25 +455,28 @@ def _choose_and_refit(rows, records, est, tol, bootstrap: int):
             f"automatic mode: no candidate model could be estimated ({notes})",
             hint="name a structure and orders (--structure ...), or widen identify.auto",
         )
-    best = min(r["score"] for r in ranked)
-    best_row = min(ranked, key=lambda r: r["score"])
-    for row in ranked:
-        try:
-            with np.errstate(all="ignore"):
-                refit_cfg = row["_cfg"].model_copy(update={"bootstrap": bootstrap})
-                model = est(row["structure"], records, refit_cfg)
-        except (SysdiagError, np.linalg.LinAlgError, ValueError) as exc:
-            row["note"] = f"refit on all the data failed: {_first_line(exc)}"
-            continue
+    name = SCORE_NAMES[scheme]
+    for k, (row, ref) in enumerate(ranked):
+        model = row.get("_model")
+        if model is None:
+            try:
+                with np.errstate(all="ignore"):
+                    refit_cfg = row["_cfg"].model_copy(update={"bootstrap": bootstrap})
+                    model = est(row["structure"], records, refit_cfg)
+            except (SysdiagError, np.linalg.LinAlgError, ValueError) as exc:
+                row["note"] = f"refit on all the data failed: {_first_line(exc)}"
+                continue
         if not model.info.get("converged", True):
-            row["note"] = "refit on all the data did not converge"
+            what = "fit" if row.get("_model") is not None else "refit"
+            row["note"] = f"{what} on all the data did not converge: not chosen"
             continue
-        if row is best_row:
-            reason = f"best held-out NRMSE ({best:.4g})"
+        left = " of the candidates left" if k else ""
+        if row is ref:
+            reason = f"best {name}{left} ({row['score']:.4g})"
         else:
             reason = (
-                f"fewest parameters ({row['n_params']}) within {tol:.0%} of the best held-out "
-                f"NRMSE ({best_row['label']}: {best:.4g}; this one {row['score']:.4g})"
+                f"fewest parameters ({row['n_params']}) within {tol:.0%} of the best {name}"
+                f"{left} ({ref['label']}: {ref['score']:.4g}; this one {row['score']:.4g})"
             )
         return model, row, reason
     raise EstimationError(

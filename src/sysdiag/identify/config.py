@@ -69,15 +69,20 @@ class AutoConfig(StrictModel):
 
     candidates: list[Literal[AUTO_CANDIDATES]] | None = None  # type: ignore[valid-type]
     """Families tried (None: all of ``AUTO_CANDIDATES``)."""
+    scheme: Literal["penalised", "holdout"] = "penalised"
+    """How candidates are scored (see :mod:`sysdiag.identify.auto_score`): ``penalised``
+    (fitted on all the data, free-run NRMSE times the BIC factor) or ``holdout`` (fitted on
+    the rest, free-run NRMSE on the held-out part, the winner refitted)."""
     holdout: Annotated[float, Field(gt=0, lt=1)] = 0.3
-    """Fraction of a single record (its end) held out for the choice; with several records the
-    last one is held out instead."""
+    """``scheme: holdout``: fraction of a single record (its end) held out for the choice;
+    with several records the last one is held out instead."""
     budget_s: Annotated[float, Field(gt=0)] = 30.0
     """Wall-clock seconds for the search (the refit of the winner on all the data comes after);
     candidates not started in time are listed as skipped."""
-    tolerance: Annotated[float, Field(ge=0, lt=1)] = 0.02
-    """The winner is the smallest candidate whose held-out RMS is within this fraction of the
-    best one."""
+    tolerance: Annotated[float, Field(ge=0, lt=1)] = 0.05
+    """The winner is the smallest candidate whose score is within this fraction of the best
+    one (5 %: on the CD player arm, two ARX candidates 2.7 % apart in score were 1.8 times
+    apart on the test half; benchmarks/README.md, "Real-data sweep")."""
     max_order: Annotated[int, Field(ge=1, le=20)] = 6
     """Largest order of the PEM and subspace candidates (ARX: twice this)."""
 

@@ -36,7 +36,8 @@ def _auto(auto: dict) -> Table:
         caption_justify="left",
     )
     table.add_column("candidate", no_wrap=True)  # a structure and its orders read as one
-    for col in ("n_params", "held-out RMS", "fit %", "time (s)"):
+    scored = "held-out" if auto.get("scheme", "holdout") == "holdout" else "in-sample"
+    for col in ("n_params", "score", f"{scored} RMS", "fit %", "time (s)"):
         table.add_column(col, justify="right")
     table.add_column("note")
     for r in auto.get("candidates", []):
@@ -47,6 +48,7 @@ def _auto(auto: dict) -> Table:
         table.add_row(
             label,
             number(r.get("n_params")),
+            number(r.get("score"), ".4g"),
             number(r.get("heldout_rms"), ".4g"),
             number(r.get("heldout_fit"), ".2f"),
             number(r.get("time_s"), ".2f"),
