@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -97,17 +98,44 @@ def format_frf_csv(
     -------
     str
     """
+    return "".join(iter_frf_csv(fr, envelope, role, companion))
+
+
+#: Rows formatted at once by :func:`iter_frf_csv` (bounds the memory of a long estimate's file).
+CSV_CHUNK_ROWS = 16384
+
+
+def iter_frf_csv(
+    fr: FrequencyResponse, envelope: dict, role: str = "model", companion: str | None = None
+) -> Iterator[str]:
+    """The text of :func:`format_frf_csv` in pieces: the header, then
+    :data:`CSV_CHUNK_ROWS` rows at a time (a long data estimate's file is never held whole)."""
     check_envelope(envelope, "frf", "frf envelope")
     cols = frf_table(fr)
-    lines = [
+    yield "\n".join([
         CSV_MAGIC,
         f"# envelope: {dumps_compact(envelope)}",
         f"# frf: {dumps_compact(frf_metadata(fr, role, companion))}",
         ",".join(cols),
-    ]
-    block = np.column_stack(list(cols.values()))
-    lines.extend(",".join(FLOAT_FORMAT % v for v in row) for row in block)
-    return "\n".join(lines) + "\n"
+    ]) + "\n"  # fmt: skip
+    columns = [np.asarray(c, dtype=float) for c in cols.values()]
+    row_format = ",".join([FLOAT_FORMAT] * len(columns)) + "\n"  # one %-format per row
+    for k in range(0, fr.freq_hz.size, CSV_CHUNK_ROWS):
+        block = np.column_stack([c[k : k + CSV_CHUNK_ROWS] for c in columns])
+        yield "".join([row_format % tuple(row) for row in block.tolist()])
+
+
+def frf_csv_writer(
+    fr: FrequencyResponse, envelope: dict, role: str = "model", companion: str | None = None
+):
+    """A writer (``sysdiag.artifacts.atomic.write_all``) of the frf CSV, piece by piece."""
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            for text in iter_frf_csv(fr, envelope, role, companion):
+                fh.write(text)
+
+    return write
 
 
 def write_frf(

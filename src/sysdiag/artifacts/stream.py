@@ -127,6 +127,35 @@ class RecordStream:
             self._means = (su / n, sy / n)
         return self._means
 
+    def digest(self, u_hash=None) -> str:
+        """sha256 of the record's ``u`` then ``y`` arrays: :func:`sysdiag.data.data_digest` of
+        the whole record, without reading it whole.
+
+        Parameters
+        ----------
+        u_hash : hashlib object, optional
+            A sha256 that already holds every ``u`` byte (fed block by block during a pass, as
+            ``b.u[b.lead:]``); then only ``y`` is read again. None: both are read here.
+        """
+        import hashlib
+
+        h = u_hash
+        if h is None:
+            h = hashlib.sha256()
+            for b in self.blocks():
+                h.update(np.ascontiguousarray(b.u).tobytes())
+        if self.reader.format == "hdf5":
+            import h5py
+
+            with h5py.File(self.reader.path, "r") as f:
+                ds = f["y"]
+                for start in range(0, ds.shape[0], self.block_samples):
+                    h.update(np.ascontiguousarray(ds[start : start + self.block_samples]).data)
+        else:
+            for b in self.blocks():
+                h.update(np.ascontiguousarray(b.y).tobytes())
+        return h.hexdigest()
+
     def read(self, start: int = 0, stop: int | None = None) -> IOData:
         """Samples ``start:stop`` as an in-memory record (checked like a whole read)."""
         n = self.n_samples

@@ -33,6 +33,7 @@ estimate, and a bias beyond :data:`PEAK_BIAS_WARN_DB` is a warning of ``bode``.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -62,12 +63,44 @@ SEARCH_STEPS = 512
 
 
 def welch_lag_kernel(window, nperseg: int) -> np.ndarray:
-    """Normalised autocorrelation of a Welch window, lags ``0 .. nperseg - 1``."""
-    from scipy import fft
+    """Normalised autocorrelation of a Welch window, lags ``0 .. nperseg - 1`` (a window given
+    by name is computed once per process and length: ``bode`` asks for it several times)."""
+    if isinstance(window, str | tuple):
+        return _named_lag_kernel(window, int(nperseg))
+    return _lag_kernel(window, int(nperseg))
 
+
+@functools.lru_cache(maxsize=8)
+def _named_lag_kernel(window, nperseg: int) -> np.ndarray:
+    r = _lag_kernel(window, nperseg)
+    r.flags.writeable = False
+    return r
+
+
+def _lag_kernel(window, nperseg: int) -> np.ndarray:
+    if window == "hann" and nperseg > 2:
+        return _hann_lag_kernel(nperseg)
     w = _window(window, int(nperseg))
-    n_fft = fft.next_fast_len(2 * w.size, real=True)
-    r = fft.irfft(np.abs(fft.rfft(w, n_fft)) ** 2, n_fft)[: w.size]
+    n_fft = 2 * w.size  # numpy's FFT: no scipy.fft import for a short command
+    r = np.fft.irfft(np.abs(np.fft.rfft(w, n_fft)) ** 2, n_fft)[: w.size]
+    return r / r[0]
+
+
+def _hann_lag_kernel(n: int) -> np.ndarray:
+    """:func:`welch_lag_kernel` of the periodic Hann window in closed form (the sums of
+    cosines of ``sum_k w(k) w(k + tau)``, ``w(k) = (1 - cos(a k)) / 2``, ``a = 2 pi / n``):
+    equal to the FFT form to 2e-15, without its ``2 n``-point transforms (on a streamed
+    record's 4e6-sample candidate segments, 130 MB)."""
+    a = 2.0 * np.pi / n
+    tau = np.arange(n, dtype=float)
+    m = n - tau
+
+    def cos_sum(step: float, phase: np.ndarray | float) -> np.ndarray:
+        # sum_{k < m} cos(step k + phase)
+        return np.sin(m * step / 2) / np.sin(step / 2) * np.cos(phase + (m - 1) * step / 2)
+
+    r = 0.25 * (m - cos_sum(a, 0.0) - cos_sum(a, a * tau))
+    r += 0.125 * (m * np.cos(a * tau) + cos_sum(2 * a, a * tau))
     return r / r[0]
 
 

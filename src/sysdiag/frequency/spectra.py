@@ -23,8 +23,16 @@ MIN_NPERSEG = 8
 SPA_MAX_LAG = 30
 SPA_LAG_FRACTION = 0.1
 SPA_N_FREQ = 128
-#: Samples per block of Welch segments transformed at once (bounds the memory).
-BLOCK_ELEMENTS = 1 << 22
+#: Samples per block of Welch segments transformed at once (bounds the memory: 16 MB of
+#: segments and 16 MB of their transforms).
+BLOCK_ELEMENTS = 1 << 21
+#: Fewest channel segments (segments times channels) for which the Welch kernels are compiled
+#: by default: the plain kernels cost about 11 us of numpy calls per channel segment, so below
+#: this many they finish before numba has been imported and its cached code loaded (~0.6 s).
+JIT_MIN_SEGMENTS = 50_000
+#: Longest segment for which the kernels are compiled by default: on longer ones the compiled
+#: loops are slower than numpy's (2e6 samples in 8192-sample segments: 1.1 s against 0.15 s).
+JIT_MAX_NPERSEG = 4096
 
 
 @dataclass
@@ -91,12 +99,25 @@ def _window(window, nperseg: int) -> np.ndarray:
         if w.shape != (nperseg,):
             raise ConfigError(f"window array has {w.size} samples, the segment {nperseg}")
         return w
+    if window == "hann" and nperseg > 1:
+        return periodic_hann(nperseg)
     from scipy import signal
 
     try:
         return signal.get_window(window, nperseg)
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"unknown window {window!r}: {exc}") from exc
+
+
+def periodic_hann(n: int) -> np.ndarray:
+    """``scipy.signal.get_window("hann", n)`` (the periodic Hann window), bit for bit, without
+    importing ``scipy.signal`` (a second of a short command's start): the same cosine sum over
+    the same ``linspace`` as ``scipy.signal.windows.general_cosine``."""
+    fac = np.linspace(-np.pi, np.pi, n + 1)
+    w = np.zeros(n + 1)
+    w += 0.5 * np.cos(0 * fac)
+    w += 0.5 * np.cos(fac)
+    return w[:-1]
 
 
 def _density_scale(freq_bins: int, nperseg: int, fs: float, w: np.ndarray) -> np.ndarray:
@@ -144,7 +165,28 @@ def welch_spectra(
     """
     records = as_record_list(data)
     n_min = min(r.n_samples for r in records)
-    fs = 1.0 / records[0].ts
+    nperseg, noverlap = welch_settings(n_min, nperseg, noverlap)
+    step = nperseg - noverlap
+    w = _window(window, nperseg)
+    sums, counts = 0.0, []
+    for r in records:
+        s, k = _segment_sums(np.concatenate([r.u.T, r.y.T]), w, step, detrend)
+        sums = sums + s
+        counts.append(k)
+    settings = (window, nperseg, noverlap, detrend)
+    return welch_matrices(sums, counts, records[0].u.shape[1], records[0].ts, w, settings)
+
+
+def welch_settings(n_min: int, nperseg: int | None, noverlap: int | None) -> tuple[int, int]:
+    """Checked ``(nperseg, noverlap)`` of :func:`welch_spectra` for a shortest record of
+    ``n_min`` samples (defaults ``floor(n_min / 4.5)`` and ``nperseg // 2``).
+
+    Raises
+    ------
+    ConfigError
+        Segment longer than the record or shorter than :data:`MIN_NPERSEG`, overlap not below
+        the segment.
+    """
     nperseg = int(n_min // DEFAULT_SEGMENTS_FACTOR) if nperseg is None else int(nperseg)
     if not MIN_NPERSEG <= nperseg <= n_min:
         raise ConfigError(
@@ -153,15 +195,20 @@ def welch_spectra(
     noverlap = nperseg // 2 if noverlap is None else int(noverlap)
     if not 0 <= noverlap < nperseg:
         raise ConfigError(f"noverlap = {noverlap} must be in [0, nperseg = {nperseg})")
+    return nperseg, noverlap
+
+
+def welch_matrices(
+    sums: np.ndarray, counts: list[int], nu: int, ts: float, w: np.ndarray, settings: tuple
+) -> SpectralMatrices:
+    """:class:`SpectralMatrices` from the segment sums of :func:`_segment_sums` added over
+    records (``counts``: segments of each record; ``settings``: ``(window, nperseg, noverlap,
+    detrend)``); the one finishing step of the in-memory and the streamed Welch estimates."""
+    window, nperseg, noverlap, detrend = settings
+    fs = 1.0 / ts
     step = nperseg - noverlap
-    w = _window(window, nperseg)
-    nu = records[0].u.shape[1]
-    sums, n_seg, n_eff = 0.0, 0, 0.0
-    for r in records:
-        s, k = _segment_sums(np.concatenate([r.u.T, r.y.T]), w, step, detrend)
-        sums = sums + s
-        n_seg += k
-        n_eff += _welch_dof(w, step, k)
+    n_seg = int(sum(counts))
+    n_eff = float(sum(_welch_dof(w, step, k) for k in counts))
     scale = _density_scale(nperseg // 2 + 1, nperseg, fs, w)[1:] / n_seg
     s = sums * scale[:, None, None]
     freq = np.fft.rfftfreq(nperseg, 1.0 / fs)[1:]
@@ -170,7 +217,7 @@ def welch_spectra(
         "nperseg": nperseg,
         "noverlap": noverlap,
         "n_segments": n_seg,
-        "n_records": len(records),
+        "n_records": len(counts),
         "detrend": detrend or False,
         "resolution_hz": fs / nperseg,
     }
@@ -179,11 +226,22 @@ def welch_spectra(
     )
 
 
-def _segment_sums(x: np.ndarray, w: np.ndarray, step: int, detrend) -> tuple[np.ndarray, int]:
+def _segment_sums(
+    x: np.ndarray,
+    w: np.ndarray,
+    step: int,
+    detrend,
+    jit: bool | None = None,
+    acc: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
     """``sum_k X_k conj(X_k)^T`` over the windowed segments of one record (0 Hz dropped),
     in blocks of about ``BLOCK_ELEMENTS`` samples, and the number of segments.
 
-    ``x`` holds the channels first, shape (channels, N).
+    ``x`` holds the channels first, shape (channels, N). ``jit``: compiled or plain kernels
+    (default :func:`_spectra_kernels`'s choice for the segments). Given ``acc`` (shape
+    (channels, channels, nperseg // 2 + 1), complex), the upper triangle is accumulated into it
+    and returned as it is (a stream adds block after block; :func:`spectral_sums_matrices`
+    finishes it).
 
     One pass: per block, the segments are detrended and windowed into one buffer
     (:func:`windowed_segments_kernel`), transformed (one real FFT per channel and segment) and
@@ -196,8 +254,10 @@ def _segment_sums(x: np.ndarray, w: np.ndarray, step: int, detrend) -> tuple[np.
     k_total = (n - nperseg) // step + 1
     per_block = max(1, BLOCK_ELEMENTS // (nperseg * n_ch))
     xt = np.ascontiguousarray(x, dtype=float)  # every segment contiguous
-    windowed, sums_kernel = _spectra_kernels(n_samples=xt.size)
-    acc = np.zeros((n_ch, n_ch, nperseg // 2 + 1), dtype=complex)
+    windowed, sums_kernel = _spectra_kernels(jit, k_total * n_ch, xt.size, nperseg)
+    given = acc is not None
+    if not given:
+        acc = np.zeros((n_ch, n_ch, nperseg // 2 + 1), dtype=complex)
     buf = np.empty((n_ch, min(per_block, k_total), nperseg))
     spec = np.empty((n_ch, buf.shape[1], nperseg // 2 + 1), dtype=complex)
     w = np.ascontiguousarray(w, dtype=float)
@@ -210,10 +270,20 @@ def _segment_sums(x: np.ndarray, w: np.ndarray, step: int, detrend) -> tuple[np.
         else:
             windowed(xt, k0 * step, step, w, bool(detrend), seg)
         sums_kernel(np.fft.rfft(seg, axis=-1, out=spec[:, :kb]), acc)
+    if given:
+        return acc, k_total
+    return spectral_sums_matrices(acc), k_total
+
+
+def spectral_sums_matrices(acc: np.ndarray) -> np.ndarray:
+    """The upper triangle ``acc[a, b, f]`` (``a <= b``) of :func:`_segment_sums` as the full
+    matrices, shape (bins - 1, channels, channels), 0 Hz dropped (``acc`` is completed in
+    place)."""
+    n_ch = acc.shape[0]
     for a in range(n_ch):
         for b in range(a + 1, n_ch):
             acc[b, a] = np.conj(acc[a, b])
-    return np.moveaxis(acc[:, :, 1:], -1, 0), k_total
+    return np.moveaxis(acc[:, :, 1:], -1, 0)
 
 
 def windowed_segments_kernel(x, start, step, w, detrend, out):
@@ -285,9 +355,23 @@ _SPECTRA_LOOPS = {
 }
 
 
-def _spectra_kernels(jit: bool | None = None, n_samples: int | None = None):
-    """The two Welch kernels: compiled or plain Python (default
-    :func:`sysdiag.identify.kernels.use_jit` for ``n_samples``)."""
+def _spectra_kernels(
+    jit: bool | None = None,
+    n_segments: int | None = None,
+    n_samples: int | None = None,
+    nperseg: int | None = None,
+):
+    """The two Welch kernels: compiled or plain Python.
+
+    By default compiled (:func:`sysdiag.identify.kernels.use_jit`) only for at least
+    :data:`JIT_MIN_SEGMENTS` channel segments of at most :data:`JIT_MAX_NPERSEG` samples and
+    ``n_samples`` samples (``use_jit``'s threshold; None: many): the plain kernels cost a few
+    numpy calls per segment, so with fewer or longer segments they are as fast or faster and
+    spare numba's import and the load of the compiled code.
+    """
+    few = n_segments is not None and n_segments < JIT_MIN_SEGMENTS
+    if jit is None and (few or (nperseg is not None and nperseg > JIT_MAX_NPERSEG)):
+        return windowed_segments_kernel, spectral_sums_kernel
     from sysdiag.identify.kernels import compile_kernel, use_jit
 
     if not use_jit(jit, n_samples):

@@ -90,6 +90,14 @@ def _inverse(m: np.ndarray, what: str) -> np.ndarray:
         ) from exc
 
 
+def ordinary_coherence(sp: SpectralMatrices) -> np.ndarray:
+    """``|S_yu|^2 / (S_uu S_yy)`` per pair, shape (n, ny, nu), clipped to [0, 1]."""
+    syy_d, suu_d = _diag_real(sp.syy), _diag_real(sp.suu)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coh = np.abs(sp.syu) ** 2 / (syy_d[:, :, None] * suu_d[:, None, :])
+    return np.clip(coh, 0.0, 1.0)
+
+
 def frf_from_spectra(
     sp: SpectralMatrices,
     method: str = "h1",
@@ -136,11 +144,11 @@ def frf_from_spectra(
         )
     suu_inv = _inverse(sp.suu, "input")
     h1 = sp.syu @ suu_inv
-    syy_d, suu_d = _diag_real(sp.syy), _diag_real(sp.suu)
+    syy_d = _diag_real(sp.syy)
+    coh = ordinary_coherence(sp)
     with np.errstate(divide="ignore", invalid="ignore"):
-        coh = np.abs(sp.syu) ** 2 / (syy_d[:, :, None] * suu_d[:, None, :])
         mult = np.real(np.einsum("fij,fij->fi", h1, np.conj(sp.syu))) / syy_d
-    coh, mult = np.clip(coh, 0.0, 1.0), np.clip(mult, 0.0, 1.0)
+    mult = np.clip(mult, 0.0, 1.0)
     if method == "h1":
         h = h1
     elif method == "h2":

@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import lfilter
+from scipy.signal import lfilter, lfiltic
 
 from sysdiag.data import IOData
 from sysdiag.errors import InputDataError
@@ -474,3 +474,277 @@ def _check_data(model: Model, data: IOData) -> tuple[np.ndarray, np.ndarray]:
     u0, y0 = model.offset_arrays()
     u = _check_input(model, data.u)
     return u - u0, _check_output(model, data.y, u.shape[0]) - y0
+
+
+# -- streamed: a long record block by block -------------------------------------------------------
+
+#: Samples the first block of a streamed record must hold (unless the record is shorter): the
+#: initial-state window of ``"estimate"`` (at most ``X0_WINDOW_MAX``) and the filters' orders.
+STREAM_FIRST_BLOCK_MIN = X0_WINDOW_MAX + 1024
+
+
+class StreamedPrediction:
+    """:func:`simulate`, :func:`residuals` and :func:`predict` of one record fed block by block.
+
+    Every filter carries its state from one block to the next (``lfilter`` states, the state
+    vector of a state space, the last ``horizon - 1`` errors of the k-step filter); with
+    ``"estimate"`` the initial state is fitted on the first block exactly as on the whole record
+    (its window lies inside the first block) and its free response continued through the later
+    blocks. The outputs equal the in-memory functions' to rounding.
+
+    Parameters
+    ----------
+    model : Model
+        Polynomial or state-space model (its offsets applied, as the in-memory functions do).
+    n_samples : int
+        Length of the record (for :func:`prediction_start` and :func:`evaluation_start`).
+    initial_state : {"zero", "estimate", "discard"}
+        The simulation's and the predictor's initial state (see the module docstring).
+    discard_samples : int
+        Samples dropped at least from the start.
+    horizon : int
+        ``k`` of the k-step prediction.
+    errors : bool
+        Whether to compute the errors and the prediction (False: the simulation alone; ``step``
+        returns None for them).
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        n_samples: int,
+        initial_state: str = "zero",
+        discard_samples: int = 0,
+        horizon: int = 1,
+        errors: bool = True,
+    ):
+        _check_mode(initial_state)
+        if int(horizon) < 1:
+            raise InputDataError(f"prediction horizon must be >= 1, got {horizon}")
+        self.model = model
+        self.n = int(n_samples)
+        self.estimate = initial_state == "estimate"
+        self.start = prediction_start(model, initial_state, discard_samples, self.n)
+        self.sim_start = evaluation_start(model, initial_state, discard_samples, self.n)
+        self.h = noise_impulse_response(model, int(horizon))
+        self.u0, self.y0 = model.offset_arrays()
+        self.pos = 0
+        self._e_hist = np.zeros((int(horizon) - 1, model.n_outputs))
+        if model.ss is not None:
+            self._sim = _SsSimulation(model.ss)
+            self._err = _SsErrors(model.ss, self.estimate) if errors else None
+        else:
+            self._sim = _PolySimulation(model.poly)
+            self._err = _PolyErrors(model.poly, self.estimate) if errors else None
+
+    def step(self, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The next block: input ``u`` (n, nu) and output ``y`` (n, ny) as measured.
+
+        Returns
+        -------
+        y_sim, e, y_pred : ndarray, shape (n, ny)
+            The block's samples of ``simulate(model, data, initial_state=...)``, of
+            ``residuals(...)`` (NaN before :attr:`start`) and of ``predict(..., horizon)``.
+        """
+        n = u.shape[0]
+        first = self.pos == 0
+        if first and n < min(self.n, STREAM_FIRST_BLOCK_MIN):
+            raise ValueError(
+                f"the first block holds {n} samples, fewer than {STREAM_FIRST_BLOCK_MIN}"
+            )
+        du = _check_input(self.model, u) - self.u0
+        dy = _check_output(self.model, y, n) - self.y0
+        with np.errstate(all="ignore"):
+            y_sim = self._sim.step(du, dy, self.estimate, first) + self.y0
+            if self._err is None:
+                self.pos += n
+                return y_sim, None, None
+            e = self._err.step(du, dy, first, self.pos)
+            idx = self.pos + np.arange(n)
+            e[idx < self.start] = np.nan
+            ek = self._k_step(np.nan_to_num(e, nan=0.0))
+            y_pred = y - ek
+            y_pred[idx < self.start] = np.nan
+        self.pos += n
+        return y_sim, e, y_pred
+
+    def _k_step(self, e1: np.ndarray) -> np.ndarray:
+        """:func:`_filter_errors` of the block, the previous ``k - 1`` errors as its history."""
+        k = self.h.shape[0]
+        if k == 1:
+            return e1 @ self.h[0].T
+        full = np.concatenate([self._e_hist, e1])
+        out = _filter_errors(self.h, full)[k - 1 :]
+        self._e_hist = full[-(k - 1) :]
+        return out
+
+
+class _FreeTail:
+    """Continuation of a fitted free response (a sum of ``1 / den`` responses to sequences on
+    the first samples) past the block it was fitted on: the recursion of the product of the
+    denominators, started from the response's last samples."""
+
+    def __init__(self, free: np.ndarray, dens: list[np.ndarray]):
+        a = np.ones(1)
+        for d in dens:
+            a = np.convolve(a, d)
+        self.a = a
+        order = a.size - 1
+        self.zi = lfiltic([1.0], a, free[::-1][:order]) if order else None
+
+    def next(self, n: int) -> np.ndarray:
+        if self.zi is None:
+            return np.zeros(n)
+        out, self.zi = lfilter([1.0], self.a, np.zeros(n), zi=self.zi)
+        return out
+
+
+class _Filter:
+    """``lfilter(b, a, x)`` over consecutive blocks (its state carried)."""
+
+    def __init__(self, b, a):
+        self.b, self.a = np.asarray(b, dtype=float), np.asarray(a, dtype=float)
+        self.zi = np.zeros(max(self.b.size, self.a.size) - 1)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.zi.size == 0:
+            return lfilter(self.b, self.a, x)
+        out, self.zi = lfilter(self.b, self.a, x, zi=self.zi)
+        return out
+
+
+class _Delay:
+    """``x`` delayed by ``nk`` samples over consecutive blocks (zeros first)."""
+
+    def __init__(self, nk: int):
+        self.hist = np.zeros(int(nk))
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        if self.hist.size == 0:
+            return x
+        full = np.concatenate([self.hist, x])
+        self.hist = full[-self.hist.size :]
+        return full[: x.size]
+
+
+class _PolySimulation:
+    def __init__(self, blocks):
+        self.blocks = blocks
+        self.filters = [
+            [(j, _Filter(_delayed(b.B[j], b.nk[j]), np.convolve(b.A, b.F[j])))
+             for j in range(len(b.B)) if b.B[j].size]
+            for b in blocks
+        ]  # fmt: skip
+        self.tails: list[_FreeTail | None] = [None] * len(blocks)
+
+    def step(self, u, y, estimate: bool, first: bool) -> np.ndarray:
+        out = np.empty((u.shape[0], len(self.blocks)))
+        for i, block in enumerate(self.blocks):
+            col = np.zeros(u.shape[0])
+            for j, f in self.filters[i]:
+                col += f(u[:, j])
+            if estimate:
+                if first:
+                    terms = _sim_terms(block)
+                    free = _free_fit(terms, y[:, i] - col)
+                    self.tails[i] = _FreeTail(free, [d for d, _ in _groups(terms)])
+                else:
+                    free = self.tails[i].next(u.shape[0])
+                col += free
+            out[:, i] = col
+        return out
+
+
+class _PolyErrors:
+    """:func:`sysdiag.model.predictor.one_step_errors` (or the ``"estimate"`` form of
+    :func:`_poly_errors`) per output, over consecutive blocks."""
+
+    def __init__(self, blocks, estimate: bool):
+        self.blocks, self.estimate = blocks, estimate
+        self.state = []
+        for b in blocks:
+            if estimate:
+                terms = _predictor_terms(b)
+                self.state.append({
+                    "terms": [(_Filter(num, den), ch) for num, den, ch in terms],
+                    "fit_terms": [(len(num), den) for num, den, _ in terms],
+                    "tail": None,
+                })  # fmt: skip
+                continue
+            o = b.poly_orders
+            inputs = [
+                (j, _Delay(o.nk[j]), _Filter(b.B[j], b.F[j]))
+                for j in range(o.n_inputs)
+                if b.B[j].size
+            ]
+            self.state.append({
+                "inputs": inputs,
+                "a": _Filter(b.A, [1.0]) if o.na else None,
+                "d": _Filter(b.D, [1.0]) if o.nd else None,
+                "c": _Filter([1.0], b.C) if o.nc else None,
+                "n_start": o.n_start,
+            })  # fmt: skip
+
+    def step(self, u, y, first: bool, pos: int) -> np.ndarray:
+        e = np.empty((u.shape[0], len(self.blocks)))
+        for i, st in enumerate(self.state):
+            if self.estimate:
+                col = np.zeros(u.shape[0])
+                for f, ch in st["terms"]:
+                    col += f(y[:, i] if ch < 0 else u[:, ch])
+                if first:
+                    free = _free_fit(st["fit_terms"], col)
+                    st["tail"] = _FreeTail(free, [d for d, _ in _groups(st["fit_terms"])])
+                else:
+                    free = st["tail"].next(u.shape[0])
+                e[:, i] = col - free
+                continue
+            v = st["a"](y[:, i]) if st["a"] is not None else y[:, i].copy()
+            for j, delay, f in st["inputs"]:
+                v -= f(delay(u[:, j]))
+            g = st["d"](v) if st["d"] is not None else v.copy()
+            g[: max(st["n_start"] - pos, 0)] = 0.0
+            e[:, i] = st["c"](g) if st["c"] is not None else g
+        return e
+
+
+class _SsSimulation:
+    def __init__(self, ss: StateSpaceBlock):
+        self.ss = ss
+        self.x = np.zeros(ss.A.shape[0])
+        self.x_free = None
+
+    def step(self, u, y, estimate: bool, first: bool) -> np.ndarray:
+        ss = self.ss
+        y_sim, self.x = simulate_discrete_ss(ss.A, ss.B, ss.C, ss.D, u, x0=self.x)
+        if estimate:
+            y_sim = y_sim + self._free(ss.A, ss.C, y - y_sim, first)
+        return y_sim
+
+    def _free(self, a, c, target, first: bool) -> np.ndarray:
+        if first:
+            fitted = fit_initial_state(a, c, target)
+            self.x_free = None if fitted is None else fitted[0]
+        if self.x_free is None:
+            return np.zeros_like(target)
+        n, ny = a.shape[0], c.shape[0]
+        free, self.x_free = simulate_discrete_ss(
+            a, np.zeros((n, 1)), c, np.zeros((ny, 1)), np.zeros((target.shape[0], 1)),
+            x0=self.x_free,
+        )  # fmt: skip
+        return free
+
+
+class _SsErrors(_SsSimulation):
+    def __init__(self, ss: StateSpaceBlock, estimate: bool):
+        super().__init__(ss)
+        self.pred = ss.predictor()
+        self.estimate = estimate
+
+    def step(self, u, y, first: bool, pos: int) -> np.ndarray:
+        a, b, c, d = self.pred
+        y_hat, self.x = simulate_discrete_ss(a, b, c, d, np.hstack([u, y]), x0=self.x)
+        e = y - y_hat
+        if self.estimate:
+            e = e - self._free(a, c, e, first)
+        return e

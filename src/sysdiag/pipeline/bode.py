@@ -65,7 +65,7 @@ PLOT_STEM = "bode"
 DATA_SUFFIX = "_data"
 
 
-def check_dataset(model: Model, data: IOData, path) -> list[str]:
+def check_dataset(model: Model, data, path) -> list[str]:
     """Refuse a dataset whose channels differ from the model's; warn on another sample time.
 
     The sample times are compared with :func:`sysdiag.data.same_ts`; a dataset at another rate
@@ -79,11 +79,38 @@ def check_dataset(model: Model, data: IOData, path) -> list[str]:
     return []
 
 
+def open_datasets(paths) -> list:
+    """The datasets in memory (:class:`IOData`), or every one as a
+    :class:`~sysdiag.artifacts.stream.RecordStream` when one of them is long
+    (:func:`~sysdiag.artifacts.stream.is_long`): their estimate is then accumulated block by
+    block (:mod:`sysdiag.frequency.streamed`)."""
+    from sysdiag.artifacts.stream import RecordStream, is_long
+
+    if any(is_long(p) for p in paths):
+        from sysdiag.frequency.streamed import SPECTRA_BLOCK_SAMPLES
+
+        return [RecordStream(p, SPECTRA_BLOCK_SAMPLES) for p in paths]
+    return [read_dataset(p) for p in paths]
+
+
 def data_estimate(
-    datas: list[IOData], bcfg: BodeConfig, grid: np.ndarray, bandwidths_hz=()
+    datas: list, bcfg: BodeConfig, grid: np.ndarray, bandwidths_hz=()
 ) -> FrequencyResponse:
     """The configured non-parametric estimate from the datasets (averaged together); the
-    default segment length or lag resolves the half-power bandwidths ``bandwidths_hz``."""
+    default segment length or lag resolves the half-power bandwidths ``bandwidths_hz``.
+    Records opened as streams (:func:`open_datasets`) get the streamed Welch estimate."""
+    if datas and not isinstance(datas[0], IOData):
+        from sysdiag.frequency.streamed import streamed_spectral_estimate
+
+        return streamed_spectral_estimate(
+            datas,
+            method=bcfg.method,
+            window=bcfg.window,
+            nperseg=bcfg.nperseg,
+            noverlap=bcfg.noverlap,
+            confidence=bcfg.confidence,
+            bandwidths_hz=bandwidths_hz,
+        )
     if bcfg.method == "impact":
         from sysdiag.frequency.impact import impact_response
 
@@ -328,7 +355,7 @@ def run_bode(
     model, _ = read_model(model_path)
     plots = _checked_plots(plot_dir, plot_format, model)
     warnings: list[str] = []
-    datas = [read_dataset(p) for p in data_paths]
+    datas = open_datasets(data_paths)
     for p, d in zip(data_paths, datas, strict=True):
         warnings += check_dataset(model, d, p)
     grid = frequency_grid(model.ts, bcfg.n_points, bcfg.scale, bcfg.f_min, bcfg.f_max)
@@ -401,12 +428,10 @@ def _in_form(form, fr, dfr):
 
 def _write_outputs(out_path, fr, dfr, envelope, plots, model, bands_of, bcfg) -> dict:
     """Write the frf artifact(s) and the plots, all of them or none (:func:`write_all`)."""
-    from sysdiag.pipeline.impact import frf_writer
-
     data_path = data_path_for(out_path) if dfr is not None else None
-    outputs = [(out_path, frf_writer(fr, envelope, out_path, "model", _name(data_path)))]
+    outputs = [(out_path, _frf_writer(fr, envelope, out_path, "model", _name(data_path)))]
     if dfr is not None:
-        outputs.append((data_path, frf_writer(dfr, envelope, data_path, "data", _name(out_path))))
+        outputs.append((data_path, _frf_writer(dfr, envelope, data_path, "data", _name(out_path))))
     for i, j, path in plots:
         fmt = path.suffix.removeprefix(".")
         render = partial(
@@ -420,6 +445,18 @@ def _write_outputs(out_path, fr, dfr, envelope, plots, model, bands_of, bcfg) ->
         "frf_data": None if data_path is None else data_path.as_posix(),
         "plots": [p.as_posix() for _, _, p in plots],
     }
+
+
+def _frf_writer(fr, envelope, path, role, companion):
+    """A frf CSV written piece by piece (a long record's estimate is never one string); UFF
+    as :func:`sysdiag.pipeline.impact.frf_writer` writes it."""
+    from sysdiag.artifacts.frf_io import frf_csv_writer
+    from sysdiag.artifacts.uff_io import is_uff_path
+    from sysdiag.pipeline.impact import frf_writer
+
+    if is_uff_path(path):
+        return frf_writer(fr, envelope, path, role, companion)
+    return frf_csv_writer(fr, envelope, role, companion)
 
 
 def _render(tmp, fmt, fr, dfr, model, i, j, bands_of, bcfg) -> None:

@@ -12,6 +12,9 @@ artifact (and plots) out.
   model's own offsets (the estimation data's means), or each record's own means (``record``,
   as MATLAB users do with ``detrend`` before ``compare``), or none. The artifact lists the
   preprocessing and the offsets applied.
+* A dataset longer than :data:`~sysdiag.artifacts.stream.LONG_RECORD_SAMPLES` is not read into
+  memory: it is validated in one pass over its blocks (:mod:`sysdiag.validation.streamed`),
+  recognised as the estimation data by its streamed digest.
 * The artifact: the envelope (kind ``validation``, the config, model and data files with their
   sha256, the resolved ``validate`` section) and :meth:`ValidationReport.to_dict`, as
   deterministic JSON written atomically. Plots (PNG) go to ``plot_dir``, written atomically.
@@ -32,9 +35,11 @@ from sysdiag.artifacts.dataset import read_dataset
 from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.jsonio import dumps
 from sysdiag.artifacts.model_io import read_model
+from sysdiag.artifacts.stream import RecordStream, is_long
 from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.data import data_digest
 from sysdiag.errors import InputDataError
+from sysdiag.validation.streamed import BLOCK_SAMPLES, prepare_stream
 from sysdiag.validation.validate import ValidationReport, validate
 
 #: BLAS threads while validating: the linear algebra is on matrices of a few dozen rows, where
@@ -79,7 +84,7 @@ def run_validate(
     out = check_output_file(out_path, JSON_SUFFIXES, "a validation artifact")
     plot_folder = _plot_folder(plot_dir) if plot_dir is not None else None
     model, model_envelope = read_model(model_path)
-    datas = [read_dataset(p) for p in data_paths]
+    datas = [open_record(p) for p in data_paths]
     names = [Path(p).stem for p in data_paths]
     est, est_name, datas, names = _split_estimation(model, datas, names, estimation_path)
     steps = _preprocess_config(model_envelope)
@@ -123,11 +128,11 @@ def _plot_folder(plot_dir) -> Path:
 
 def _split_estimation(model, datas, names, estimation_path):
     if estimation_path is not None:
-        return read_dataset(estimation_path), Path(estimation_path).stem, datas, names
+        return open_record(estimation_path), Path(estimation_path).stem, datas, names
     known = set(model.info.get("data_sha256") or [])
     est, est_name, keep, keep_names = None, None, [], []
     for d, n in zip(datas, names, strict=True):
-        if est is None and known and data_digest(d) in known:
+        if est is None and known and _digest(d) in known:
             est, est_name = d, n
         else:
             keep.append(d)
@@ -140,6 +145,20 @@ def _split_estimation(model, datas, names, estimation_path):
             hint="add a validation dataset, or pass the estimation data with --estimation",
         )
     return est, est_name, keep, keep_names
+
+
+def open_record(path):
+    """A dataset in memory, or a :class:`RecordStream` (blocks of
+    :data:`~sysdiag.validation.streamed.BLOCK_SAMPLES`) when it is long
+    (:func:`~sysdiag.artifacts.stream.is_long`)."""
+    return RecordStream(path, BLOCK_SAMPLES) if is_long(path) else read_dataset(path)
+
+
+def _digest(data) -> str:
+    """sha256 of a record's arrays (:func:`sysdiag.data.data_digest`), in memory or streamed."""
+    if isinstance(data, RecordStream):
+        return data.digest()
+    return data_digest(data)
 
 
 def _preprocess_config(envelope: dict):
@@ -161,7 +180,10 @@ def _prepare(model, datas, names, est, est_name, steps, mode):
     for name, d in [*zip(names, datas, strict=True), (est_name, est)]:
         if d is None:
             continue
-        view, d, info = prepare_record(model, d, steps, mode)
+        if isinstance(d, RecordStream):  # a long record: its levels removed block by block
+            view, d, info = prepare_stream(model, d, steps, mode)
+        else:
+            view, d, info = prepare_record(model, d, steps, mode)
         ready.append(d)
         if info["mode"] == "record":
             removed[name] = {"u": info["u"], "y": info["y"]}

@@ -65,6 +65,18 @@ class Segment:
         """Number of samples."""
         return int(self.e.size)
 
+    def acf(self, max_lag: int) -> np.ndarray:
+        """``r_ee(1..M)`` (:func:`~sysdiag.stats.whiteness.autocorrelation`)."""
+        return autocorrelation(self.e, max_lag)
+
+    def ccf(self, input_index: int, max_lag: int) -> np.ndarray:
+        """``r_eu(-M..M)`` with one input (:func:`crosscorrelation`)."""
+        return crosscorrelation(self.e, self.u[:, input_index], max_lag)
+
+    def input_acf(self, input_index: int, max_lag: int) -> np.ndarray:
+        """``r_uu(1..M)`` of one input."""
+        return autocorrelation(self.u[:, input_index], max_lag)
+
 
 def z_value(confidence: float) -> float:
     """Two-sided standard normal quantile, 1.96 at 95 %."""
@@ -109,7 +121,9 @@ def whiteness(segments: list[Segment], max_lag: int, cfg, n_noise: int) -> dict:
     Parameters
     ----------
     segments : list of Segment
-        Records (at least ``MIN_SAMPLES`` samples each).
+        Records (at least ``MIN_SAMPLES`` samples each); anything with ``n``, ``acf``,
+        ``ccf`` and ``input_acf`` (a streamed record's
+        :class:`~sysdiag.validation.streamed.LagProducts` view) will do.
     max_lag : int
         ``M``.
     cfg : ValidateConfig
@@ -126,7 +140,7 @@ def whiteness(segments: list[Segment], max_lag: int, cfg, n_noise: int) -> dict:
     """
     ns = [s.n for s in segments]
     n_tot = sum(ns)
-    acf = _pool([autocorrelation(s.e, max_lag) for s in segments], ns)
+    acf = _pool([s.acf(max_lag) for s in segments], ns)
     band = z_value(cfg.confidence) / np.sqrt(n_tot)
     outside = [k + 1 for k in range(max_lag) if abs(acf[k]) > band]
     allowed = allowed_outside(max_lag, cfg.confidence, cfg.max_lags_outside)
@@ -160,7 +174,7 @@ def input_covariance(segments: list[Segment], input_index: int, n_lags: int) -> 
     n_tot = float(sum(s.n for s in segments))
     cov = np.zeros((n_lags, n_lags))
     for seg in segments:
-        r = np.concatenate([[1.0], autocorrelation(seg.u[:, input_index], n_lags - 1)])
+        r = np.concatenate([[1.0], seg.input_acf(input_index, n_lags - 1)])
         cov += (seg.n / n_tot) ** 2 * linalg.toeplitz(r) / seg.n
     return cov
 
@@ -188,7 +202,7 @@ def independence(segments: list[Segment], input_index: int, max_lag: int, cfg) -
         ``feedback``: the same for the negative lags with ``suspected``.
     """
     ns = [s.n for s in segments]
-    ccf = _pool([crosscorrelation(s.e, s.u[:, input_index], max_lag) for s in segments], ns)
+    ccf = _pool([s.ccf(input_index, max_lag) for s in segments], ns)
     lags = np.arange(-max_lag, max_lag + 1)
     cov = input_covariance(segments, input_index, max_lag + 1)
     band = z_value(cfg.confidence) * float(np.sqrt(cov[0, 0]))

@@ -173,10 +173,20 @@ def psd_comparison(y: np.ndarray, y_sim: np.ndarray, ts: float, cfg) -> dict:
     y, y_sim = y[ok], y_sim[ok]
     if y.size < MIN_SPECTRAL_SAMPLES:
         return {"skipped": f"{y.size} samples are too few for a PSD"}
-    nperseg = min(y.size, max(MIN_PSD_SEGMENT, int(y.size // PSD_SEGMENT_DIVISOR)))
+    nperseg = psd_segment(y.size)
     f, p_data = signal.welch(y, fs=1.0 / ts, nperseg=nperseg)
     _, p_model = signal.welch(y_sim, fs=1.0 / ts, nperseg=nperseg)
-    f, p_data, p_model = f[1:], p_data[1:], p_model[1:]
+    return psd_match(f[1:], p_data[1:], p_model[1:], cfg)
+
+
+def psd_segment(n: int) -> int:
+    """Welch segment of the PSD comparison: ``N / PSD_SEGMENT_DIVISOR`` samples."""
+    return min(n, max(MIN_PSD_SEGMENT, int(n // PSD_SEGMENT_DIVISOR)))
+
+
+def psd_match(f: np.ndarray, p_data: np.ndarray, p_model: np.ndarray, cfg) -> dict:
+    """The peaks of the measured and simulated PSDs (0 Hz dropped) and their matching: the
+    result of :func:`psd_comparison`."""
     df = float(f[1] - f[0]) if f.size > 1 else float(f[0])
     data_db, model_db = _db(p_data), _db(p_model)
     peaks_d = _peaks(f, data_db, cfg.psd_peaks)
@@ -231,15 +241,25 @@ def coherence_check(data: IOData, threshold: float) -> dict:
     from sysdiag.frequency import spectral_estimate
 
     fr = spectral_estimate(data, "h1")
-    coh = fr.coherence
     f = fr.freq_hz
     nperseg = int(fr.info.get("nperseg", max(MIN_PSD_SEGMENT, data.n_samples // 4)))
-    pairs = {}
-    for j, cin in enumerate(data.inputs):
+    puus = []
+    for j in range(len(data.inputs)):
         fu, puu = signal.welch(data.u[:, j], fs=1.0 / data.ts, nperseg=nperseg)
-        puu = np.interp(f, fu, puu)
+        puus.append(np.interp(f, fu, puu))
+    return coherence_summary(fr, puus, data.inputs, data.outputs, threshold)
+
+
+def coherence_summary(fr, puus: list[np.ndarray], inputs, outputs, threshold: float) -> dict:
+    """:func:`coherence_check`'s result from the H1 estimate ``fr`` and each input's PSD on
+    its frequencies (``puus``)."""
+    coh = fr.coherence
+    f = fr.freq_hz
+    pairs = {}
+    for j, cin in enumerate(inputs):
+        puu = puus[j]
         excited = puu >= np.max(puu) * 10 ** (-INPUT_BAND_DB / 10.0) if np.max(puu) > 0 else f < 0
-        for i, cout in enumerate(data.outputs):
+        for i, cout in enumerate(outputs):
             c = coh[:, i, j]
             below = c < threshold
             pairs[f"{cout.name}/{cin.name}"] = {

@@ -165,7 +165,9 @@ def validate(
     model : Model
         The model (any structure).
     datas : IOData or list of IOData
-        Validation records, with the model's channels and sample time.
+        Validation records, with the model's channels and sample time; a long record may be
+        given as a :class:`~sysdiag.validation.streamed.StreamedRecord` (validated in one
+        pass over its blocks).
     cfg : ValidateConfig, optional
         Tests, thresholds, initial-state handling (defaults when None).
     estimation_data : IOData, optional
@@ -198,8 +200,10 @@ def validate(
         _check_compatible(model, data, name)
     use = _residual_roles(cfg.residual_data, estimation_data is not None)
     results, pooled = _evaluate(model, entries, cfg, use)
-    u_rms = _rms([d.u for _, _, d in entries])
-    y_rms = _rms([d.y for _, _, d in entries])
+    from sysdiag.validation.streamed import record_rms
+
+    u_rms = record_rms([d for _, _, d in entries], "u")
+    y_rms = record_rms([d for _, _, d in entries], "y")
     sampling = sampling_diagnosis(model, pair_weights(model, u_rms, y_rms))
     tests = build_tests(model, cfg, results, pooled, sampling)
     fit_rule = cfg.min_fit_percent is not None or cfg.fit_drop_max is not None
@@ -211,7 +215,7 @@ def validate(
         verdict=verdict,
         tests={n: tests[n] for n in TEST_NAMES if n in tests},
         datasets=results,
-        notes=build_notes(tests, sampling),
+        notes=build_notes(tests, sampling) + _streamed_notes(entries),
         model={
             "structure": model.structure,
             "ts": model.ts,
@@ -240,7 +244,12 @@ def _evaluate(model: Model, entries, cfg: ValidateConfig, use: set[str]):
     segs: dict[int, list[Segment]] = {i: [] for i in range(ny)}
     results = []
     for name, role, data in entries:
-        result, data_segs = _evaluate_one(model, name, role, data, cfg, n_noise)
+        if isinstance(data, IOData):
+            result, data_segs = _evaluate_one(model, name, role, data, cfg, n_noise)
+        else:  # a long record (sysdiag.validation.streamed): one pass over its blocks
+            from sysdiag.validation.streamed import evaluate_streamed
+
+            result, data_segs = evaluate_streamed(model, name, role, data, cfg, n_noise)
         result.in_residual_tests = role in use and bool(data_segs)
         if result.in_residual_tests:
             for i, seg in enumerate(data_segs):
@@ -333,9 +342,21 @@ def _orders(model: Model):
     return {"nx": int(model.ss.A.shape[0])}
 
 
+def _streamed_notes(entries) -> list[str]:
+    """What differs for a long record validated block by block (its plots, its spectra)."""
+    from sysdiag.validation.streamed import streamed_note
+
+    return [streamed_note(name) for name, _, data in entries if not isinstance(data, IOData)]
+
+
 def _check_compatible(model: Model, data: IOData, name: str) -> None:
     """Refuse a record with other channel counts or sample time than the model, or with
     non-finite samples; a sample time that differs gets a hint."""
+    if not isinstance(data, IOData):  # a long record: its blocks are checked as they are read
+        from sysdiag.validation.streamed import check_stream
+
+        check_stream(model, data, name)
+        return
     try:
         check_channels(
             (data.inputs, data.outputs), (model.inputs, model.outputs), name, "the model's"
@@ -347,11 +368,6 @@ def _check_compatible(model: Model, data: IOData, name: str) -> None:
         raise
     if not (np.all(np.isfinite(data.u)) and np.all(np.isfinite(data.y))):
         raise InputDataError(f"{name}: the data contain NaN or infinite values")
-
-
-def _rms(arrays: list[np.ndarray]) -> np.ndarray:
-    """RMS per column about each record's mean, over all records."""
-    return np.sqrt(np.mean(np.vstack([a - a.mean(axis=0) for a in arrays]) ** 2, axis=0))
 
 
 def _strip_series(obj):
