@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
-from scipy import signal
 
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError
@@ -352,6 +351,8 @@ def arx_residuals(records: Sequence[Record], a_poly, b_polys, nk, n_start: int) 
     -------
     ndarray, shape (M,)
     """
+    from scipy import signal  # on first use: the ARX fit itself needs no scipy.signal
+
     parts = []
     for y, u in records:
         if y.shape[0] <= n_start:

@@ -34,7 +34,6 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import signal
 
 from sysdiag.data import IOData
 from sysdiag.errors import ConfigError
@@ -73,6 +72,8 @@ def preprocess(
         The record of what was done: removed means/trends per channel, filter band and order,
         decimation factor.
     """
+    from scipy import signal  # on first use (scipy.signal is slow to import)
+
     u, y, ts, record = _decimated(data, cfg)
     if cfg.detrend:
         t = np.arange(len(u), dtype=float)
@@ -256,6 +257,8 @@ def _level_correction(model: Model) -> np.ndarray:
 
 
 def _decimated(data: IOData, cfg: PreprocessConfig):
+    from scipy import signal  # on first use (scipy.signal is slow to import)
+
     u, y, ts = data.u.copy(), data.y.copy(), data.ts
     record: dict = {}
     if cfg.decimate > 1:
@@ -273,12 +276,16 @@ def _decimated(data: IOData, cfg: PreprocessConfig):
 
 def _centred(u, y, cfg: PreprocessConfig, mu, my):
     """The record's own trend (``detrend``), else the levels ``mu, my``, removed."""
+    from scipy import signal  # on first use (scipy.signal is slow to import)
+
     if cfg.detrend:
         return signal.detrend(u, axis=0, type="linear"), signal.detrend(y, axis=0, type="linear")
     return u - mu, y - my
 
 
 def _prefiltered(u, y, ts: float, band) -> tuple[np.ndarray, np.ndarray]:
+    from scipy import signal  # on first use (scipy.signal is slow to import)
+
     low, high = band
     nyq = 0.5 / ts
     if not (high < nyq and low < high):

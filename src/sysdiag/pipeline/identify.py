@@ -17,10 +17,15 @@ from sysdiag.artifacts.envelope import make_envelope
 from sysdiag.artifacts.model_io import export_mat, write_model
 from sysdiag.config.schema import SysdiagConfig, dump_section
 from sysdiag.errors import EstimationError
-from sysdiag.identify.order import CLI_ARX_GRID, default_grid
-from sysdiag.identify.registry import fit
 
-DEFAULT_GRID = CLI_ARX_GRID
+
+def __getattr__(name: str):
+    # DEFAULT_GRID on first use: the estimators (and scipy.signal) load only when a fit needs them
+    if name == "DEFAULT_GRID":
+        from sysdiag.identify.order import CLI_ARX_GRID
+
+        return CLI_ARX_GRID
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def run_identify(
@@ -83,6 +88,8 @@ def run_identify(
     if grid and icfg.structure == "auto":
         icfg = icfg.model_copy(update={"structure": "arx"})
     if grid and icfg.grid is None:
+        from sysdiag.identify.order import default_grid
+
         icfg = icfg.model_copy(update={"grid": default_grid(icfg.structure)})
     threads = max(1, int(threads))
     from sysdiag.artifacts.frf_table import frf_kind
@@ -103,6 +110,18 @@ def run_identify(
 
 
 def _fit_records(icfg, data_paths, estimate_delays, progress, threads):
+    from sysdiag.artifacts.stream import LONG_RECORD_SAMPLES, RecordStream, is_long
+
+    if any(is_long(p) for p in data_paths):  # long records: streamed when the structure can
+        from sysdiag.identify.streamed import BLOCK_SAMPLES, fit_streamed, route
+
+        streams = [RecordStream(p, BLOCK_SAMPLES) for p in data_paths]
+        total = sum(s.n_samples for s in streams)
+        how = route(icfg, len(streams[0].inputs), total, LONG_RECORD_SAMPLES, estimate_delays)
+        if how == "stream":
+            return fit_streamed(streams, icfg, progress=progress, threads=threads), None, icfg
+    from sysdiag.identify.registry import fit
+
     datas = [read_dataset(p) for p in data_paths]
     delays = None
     if estimate_delays:

@@ -112,6 +112,24 @@ def _regress(records, cols: list[Col], start: int, inst: list[Col] | None = None
         return np.zeros(0)
     left = cols if inst is None else inst
     g = sum(_cross(sigs, left, [*cols, (0, 0, 1.0)], start) for sigs in records)
+    return solve_moments(g)
+
+
+def solve_moments(g: np.ndarray) -> np.ndarray:
+    """The parameters of :func:`_regress` from its moments ``g = [L^T Phi | L^T y]`` (the
+    instruments or regressors ``L``): equilibrated, solved by SVD least squares.
+
+    Parameters
+    ----------
+    g : ndarray, shape (d, d + 1)
+        Cross-moments of the instrument (or regressor) columns with the regressor columns and
+        the regressand, summed over the samples of the regression (also accumulated block by
+        block by the streamed estimators, :mod:`sysdiag.identify.streamed`).
+
+    Returns
+    -------
+    ndarray, shape (d,)
+    """
     lhs, rhs = g[:, :-1], g[:, -1]
     sl = np.linalg.norm(lhs, axis=1)
     sl[sl == 0] = 1.0
