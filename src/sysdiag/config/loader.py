@@ -18,6 +18,19 @@ from sysdiag.config.schema import SysdiagConfig
 from sysdiag.errors import ConfigError
 
 
+def _parse(text: str):
+    """``yaml.safe_load`` through libyaml when PyYAML has it (eight times faster: a fleet
+    worker reads the config twice a unit); a document it refuses is parsed again by the
+    Python parser, whose error marks and wording the messages are written for."""
+    loader = getattr(yaml, "CSafeLoader", None)
+    if loader is not None:
+        try:
+            return yaml.load(text, Loader=loader)  # noqa: S506 - the safe loader
+        except yaml.YAMLError:
+            pass
+    return yaml.safe_load(text)
+
+
 def read_yaml(path: str | os.PathLike) -> dict:
     """Parse a YAML config file into a dict, with one-line errors naming the file and line."""
     p = Path(path)
@@ -25,7 +38,7 @@ def read_yaml(path: str | os.PathLike) -> dict:
         raise ConfigError(f"{p}: no such config file")
     try:
         text = p.read_text(encoding="utf-8")
-        raw = yaml.safe_load(text)
+        raw = _parse(text)
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{p}: not a UTF-8 text file") from exc
     except yaml.YAMLError as exc:
