@@ -20,9 +20,11 @@ from sysdiag.data import IOData
 from sysdiag.errors import InputDataError
 
 #: Records with more samples than this are streamed; shorter ones are read into memory (the
-#: in-memory paths are the reference and the fastest below this size). 4e6 samples of one
-#: input and one output are 64 MB of float64.
-LONG_RECORD_SAMPLES = 4_000_000
+#: in-memory paths are the reference). 1e6 samples of one input and one output are 16 MB of
+#: float64; read whole, a 2e6-sample record took 117-200 MB of traced memory in identify, bode
+#: and validate (copies and segments of the record), streamed under 96 MB
+#: (tests/perf/test_memory_bounds.py), at no cost in time (ARX at 1e7: 0.94x a numpy script).
+LONG_RECORD_SAMPLES = 1_000_000
 #: Samples per block of a streamed pass: 2^20, 16 MB of float64 for a SISO pair.
 STREAM_BLOCK_SAMPLES = 1 << 20
 

@@ -43,7 +43,7 @@ from sysdiag.frequency.spectra import (
 #: A long record's default Welch segment is the default of a record of this many samples: the
 #: longest record read into memory (``sysdiag.artifacts.stream.LONG_RECORD_SAMPLES``, which this
 #: core module may not import; a test checks that the two agree).
-STREAM_SEGMENT_BASIS = 4_000_000
+STREAM_SEGMENT_BASIS = 1_000_000
 #: Samples per block read for the spectra: the segment sums' buffers, not the blocks, are then
 #: most of the memory (2^18 samples: 4 MB a channel).
 SPECTRA_BLOCK_SAMPLES = 1 << 16

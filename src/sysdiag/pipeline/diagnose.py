@@ -59,7 +59,7 @@ def _checked_outputs(out_path, plot_dir, calibrate: bool) -> None:
 
 def _open_record(path, model, icfg, window: int = WINDOW_SAMPLES):
     """A record read whole, or, longer than one window, a checked :class:`RecordStream`."""
-    stream = RecordStream(path)
+    stream = RecordStream(path, block_samples=window)  # the check pass holds one window
     if not is_windowed(stream.n_samples, window):
         data = read_dataset(path)
         check_compatible(model, data, icfg, Path(path).as_posix())

@@ -48,6 +48,8 @@ from sysdiag.shaping.design import Shaper, TargetMode, theory_residual, undamped
 PEAK_GRID = 16384
 #: Frequencies of the response spectra of :func:`response_spectra` (the plots').
 SPECTRUM_POINTS = 2000
+#: Largest number of complex values of the block temporaries of :func:`spectrum`.
+SPECTRUM_BLOCK_ELEMENTS = 1 << 18
 
 
 @dataclass
@@ -101,11 +103,41 @@ def settle_index(y: np.ndarray, final: float, band: float) -> int:
 
 
 def spectrum(y: np.ndarray, f_hz, ts: float) -> np.ndarray:
-    """``|sum_k dy[k] exp(-j 2 pi f k ts)|`` at frequencies ``f_hz``."""
-    dy = np.diff(np.asarray(y, dtype=float), prepend=0.0)
-    k = np.arange(dy.size)
+    """``|sum_k dy[k] exp(-j 2 pi f k ts)|`` at frequencies ``f_hz``.
+
+    Summed over blocks of samples, so that no (frequencies x samples) matrix is formed: the
+    largest temporary holds about :data:`SPECTRUM_BLOCK_ELEMENTS` complex values.
+    """
+    y = np.asarray(y, dtype=float)
     f = np.atleast_1d(np.asarray(f_hz, dtype=float))
-    return np.abs(np.exp(-2j * np.pi * np.outer(f, k) * ts) @ dy)
+    step = max(1, SPECTRUM_BLOCK_ELEMENTS // max(f.size, 1))
+    out = np.zeros(f.size, dtype=complex)
+    prev = 0.0
+    for k0 in range(0, y.size, step):
+        block = y[k0 : k0 + step]
+        dy = np.diff(block, prepend=prev)
+        prev = block[-1]
+        k = np.arange(k0, k0 + block.size)
+        out += np.exp(-2j * np.pi * np.outer(f, k) * ts) @ dy
+    return np.abs(out)
+
+
+def grid_spectrum(y: np.ndarray, n_points: int) -> np.ndarray:
+    """:func:`spectrum` on ``f_j = j / (2 n_points ts)``, ``j = 1 .. n_points`` (up to Nyquist).
+
+    With ``z_j = exp(-j 2 pi f_j ts)`` the sum is ``(1 - z_j) Y_j + y[N-1] z_j^N``, and ``Y_j``,
+    the DTFT of ``y`` there, is the DFT of ``y`` folded onto ``2 n_points`` samples: one FFT of
+    ``2 n_points`` points, no temporary of the record's length.
+    """
+    y = np.asarray(y, dtype=float)
+    m = 2 * int(n_points)
+    whole = y.size - y.size % m
+    folded = y[:whole].reshape(-1, m).sum(axis=0) if whole else np.zeros(m)
+    folded[: y.size - whole] += y[whole:]
+    j = np.arange(1, n_points + 1)
+    z = np.exp(-2j * np.pi * j / m)
+    z_n = np.exp(-2j * np.pi * ((j * (y.size % m)) % m) / m)
+    return np.abs((1 - z) * np.fft.fft(folded)[1 : n_points + 1] + y[-1] * z_n)
 
 
 def response_spectra(runs, ts: float, n_points: int = SPECTRUM_POINTS) -> tuple:
@@ -117,7 +149,7 @@ def response_spectra(runs, ts: float, n_points: int = SPECTRUM_POINTS) -> tuple:
         The frequencies in Hz (0 Hz excluded) and one magnitude per run, in order.
     """
     f = np.linspace(0.0, 0.5 / ts, n_points + 1)[1:]
-    return f, [spectrum(r.y, f, ts) for r in runs]
+    return f, [grid_spectrum(r.y, n_points) for r in runs]
 
 
 def report_frequencies(plant: Plant, y_unshaped: np.ndarray, cfg: ShapeConfig) -> list[dict]:
