@@ -4,7 +4,7 @@
   ``s = ln(z) / ts`` (:func:`sysdiag.model.poles.continuous_poles`): ``fn = |s| / 2 pi``,
   ``zeta = -Re(s) / |s|``, sorted by frequency.
 * The model's peak is the largest magnitude on the grid, refined between the neighbouring grid
-  points by bounded minimisation on the model itself (relative tolerance :data:`PEAK_XTOL`).
+  points by zooming grids on the model itself (relative tolerance :data:`PEAK_XTOL`).
 * The DC gain is the response at 0 Hz (``z = 1``), where a real-coefficient model is real: it
   keeps its sign.
 * The data's peak is the largest estimated magnitude within the coherent bands, reported only
@@ -26,6 +26,10 @@ from sysdiag.model.types import Model
 
 #: Relative tolerance of the refined model peak frequency.
 PEAK_XTOL = 1e-10
+#: Points of each zoom of the model peak's refinement: the bracket shrinks 32-fold a step, so
+#: about five vectorised evaluations of the model reach :data:`PEAK_XTOL` (``scipy.optimize``,
+#: which a bounded minimiser would need, costs ``bode`` 0.4 s of imports).
+PEAK_ZOOM_POINTS = 65
 #: A pole ``z`` belongs to a complex pair when ``Im z`` exceeds this (relative to ``|z|``).
 COMPLEX_POLE_TOL = 1e-9
 
@@ -104,24 +108,23 @@ def model_peak(model: Model, fr: FrequencyResponse, i: int, j: int) -> tuple[flo
         Frequency in Hz and magnitude in dB (``nan`` when the response is nowhere finite,
         ``-inf`` dB for a zero peak).
     """
-    from scipy.optimize import minimize_scalar
-
     mag = np.abs(fr.response[:, i, j])
     if not np.any(np.isfinite(mag)):
         return float("nan"), float("nan")
     k = int(np.nanargmax(mag))
     f = fr.freq_hz
-    lo, hi = f[max(k - 1, 0)], f[min(k + 1, f.size - 1)]
+    lo, hi = float(f[max(k - 1, 0)]), float(f[min(k + 1, f.size - 1)])
     best_f, best = float(f[k]), float(mag[k])
-    if hi > lo:
-        res = minimize_scalar(
-            lambda x: -abs(response_at(model, x)[0, i, j]),
-            bounds=(lo, hi),
-            method="bounded",
-            options={"xatol": PEAK_XTOL * hi},
-        )
-        if np.isfinite(res.fun) and -res.fun > best:
-            best_f, best = float(res.x), float(-res.fun)
+    tol = PEAK_XTOL * hi
+    while hi - lo > tol:
+        grid = np.linspace(lo, hi, PEAK_ZOOM_POINTS)
+        values = np.abs(response_at(model, grid)[:, i, j])
+        if not np.any(np.isfinite(values)):
+            break
+        m = int(np.nanargmax(values))
+        if values[m] > best:
+            best_f, best = float(grid[m]), float(values[m])
+        lo, hi = float(grid[max(m - 1, 0)]), float(grid[min(m + 1, grid.size - 1)])
     return best_f, float(20 * np.log10(best)) if best > 0 else float("-inf")
 
 
