@@ -243,21 +243,77 @@ def minimize(
     EstimationError
         Non-finite loss at the start point, or no decrease at all from it.
     """
-    polys, changed = stabilize(PolyBlock.from_parameters(theta0, orders))
-    theta = polys.parameter_vector()
-    polys, evals, sse = _evaluate(theta, orders, records)
     n0 = orders.n_start
     n = sum(y.size - n0 for _, y in records)
+    y_ss = math.fsum(float(np.dot(y, y)) for _, y in records)
+    out = damped_gauss_newton(
+        PolyBlock.from_parameters(theta0, orders),
+        orders,
+        lambda theta: _evaluate(theta, orders, records),
+        lambda point: point[2],
+        lambda point: _factor(point[0], records, point[1]),
+        n, y_ss, max_iter, tol, progress,
+    )  # fmt: skip
+    polys, evals, sse = out["point"]
+    return SearchResult(
+        out["theta"], polys, [ev[0][n0:] for ev in evals], sse, n, out["r"], out["iterations"],
+        out["converged"], out["stop_reason"], out["loss_history"], out["warnings"],
+        out["stabilized_steps"],
+    )  # fmt: skip
+
+
+def damped_gauss_newton(
+    polys0: PolyBlock, orders: PolyOrders, evaluate, sse_of, factor_of, n: int, y_ss: float,
+    max_iter: int, tol: float, progress: Progress | None = None,
+) -> dict:  # fmt: skip
+    """The damped Gauss-Newton (Levenberg-Marquardt) search of :func:`minimize`, whatever
+    evaluates the loss: in memory, or one pass over a long record per evaluation
+    (:mod:`sysdiag.identify.streamed.oe`).
+
+    Parameters
+    ----------
+    polys0 : PolyBlock
+        Start point; stabilised before use.
+    orders : PolyOrders
+        Its orders.
+    evaluate : callable
+        ``evaluate(theta) -> point``, the loss and what the factor needs at ``theta``.
+    sse_of : callable
+        ``sse_of(point)``: the summed squared errors.
+    factor_of : callable
+        ``factor_of(point) -> (r, qte)``: the triangular factor of the Jacobian and
+        ``Q^T e``.
+    n : int
+        Samples in the loss.
+    y_ss : float
+        Sum of the squared outputs (the scale of the rounding floor of the loss).
+    max_iter, tol, progress
+        As for :func:`minimize`.
+
+    Returns
+    -------
+    dict
+        ``theta``, ``point``, ``r`` (the factor at ``theta``), ``iterations``, ``converged``,
+        ``stop_reason``, ``loss_history``, ``warnings``, ``stabilized_steps``.
+
+    Raises
+    ------
+    EstimationError
+        Non-finite loss at the start point, or no decrease at all from it.
+    """
+    polys, changed = stabilize(polys0)
+    theta = polys.parameter_vector()
+    point = evaluate(theta)
+    sse = sse_of(point)
     if not math.isfinite(sse):
         raise EstimationError(
             "PEM: the prediction-error loss at the start point is not finite",
             hint="check the data for NaN/inf values and for a diverging initial model",
         )
     history, lam, it, warnings = [sse / n], LM_LAMBDA0, 0, []
-    y_ss = math.fsum(float(np.dot(y, y)) for _, y in records)
     converged, reason, n_stab = False, "", int(changed)
     while True:
-        r, qte = _factor(polys, records, evals)
+        r, qte = factor_of(point)
         expected = _expected_improvement(r, qte) / sse if sse > 0 else 0.0
         if expected < tol:
             converged, reason = True, "expected improvement below tol"
@@ -278,7 +334,8 @@ def minimize(
             trial, moved = stabilize(PolyBlock.from_parameters(theta + p, orders))
             t_theta = trial.parameter_vector()
             with np.errstate(all="ignore"):
-                t_polys, t_evals, t_sse = _evaluate(t_theta, orders, records)
+                t_point = evaluate(t_theta)
+                t_sse = sse_of(t_point)
             if math.isfinite(t_sse) and t_sse < sse:
                 accepted, lam_used = True, lam
                 lam = max(lam * LM_DOWN, LM_LAMBDA_MIN)
@@ -303,18 +360,19 @@ def minimize(
         it += 1
         n_stab += int(moved)
         rel = (sse - t_sse) / sse
-        theta, polys, evals, sse = t_theta, t_polys, t_evals, t_sse
+        theta, point, sse = t_theta, t_point, t_sse
         history.append(sse / n)
         if progress is not None:
             progress(it, max_iter)
         if rel < tol and lam_used <= LM_UNDAMPED:
-            r, qte = _factor(polys, records, evals)
+            r, qte = factor_of(point)
             converged, reason = True, "relative loss change below tol"
             break
-    return SearchResult(
-        theta, polys, [ev[0][n0:] for ev in evals], sse, n, r, it, converged, reason, history,
-        warnings, n_stab,
-    )  # fmt: skip
+    return {
+        "theta": theta, "point": point, "r": r, "iterations": it, "converged": converged,
+        "stop_reason": reason, "loss_history": history, "warnings": warnings,
+        "stabilized_steps": n_stab,
+    }  # fmt: skip
 
 
 def _rel_change(history: list[float]) -> float:

@@ -24,8 +24,6 @@ requested one: ``starts`` asking for several is noted in ``info["warnings"]``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.signal import lfilter
 
@@ -34,21 +32,11 @@ from sysdiag.identify.arx import gram_factor
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.criteria import sse_criteria
 from sysdiag.identify.pem.estimator import (
-    LM_DOWN,
-    LM_LAMBDA0,
-    LM_LAMBDA_MAX,
-    LM_LAMBDA_MIN,
-    LM_UNDAMPED,
-    LM_UP,
-    NUMERICAL_FLOOR,
-    ROUNDING_LOSS,
-    _damped_step,
-    _expected_improvement,
-    _rel_change,
     covariance,
+    damped_gauss_newton,
     orders_from_config,
 )
-from sysdiag.identify.pem.predictor import QR_CHUNK, combine, stabilize, stabilize_poly
+from sysdiag.identify.pem.predictor import QR_CHUNK, combine, stabilize_poly
 from sysdiag.identify.pem.start import SMB_MAX_ITER, SMB_TOL, solve_moments, wants_multi_start
 from sysdiag.identify.regressors import gram_from_products, lag_products
 from sysdiag.identify.streamed.arx import output_columns
@@ -246,77 +234,12 @@ class _Search:
 def _minimize(search: _Search, polys0: PolyBlock, max_iter: int, tol: float, progress):
     """:func:`sysdiag.identify.pem.estimator.minimize` with passes for evaluations."""
     orders = search.orders
-    polys, changed = stabilize(polys0)
-    theta = polys.parameter_vector()
-    point = search.evaluate(PolyBlock.from_parameters(theta, orders))
-    sse, n = point.sse, search.n
-    if not math.isfinite(sse):
-        raise EstimationError(
-            "PEM: the prediction-error loss at the start point is not finite",
-            hint="check the data for NaN/inf values and for a diverging initial model",
-        )
-    history, lam, it, warnings = [sse / n], LM_LAMBDA0, 0, []
-    y_ss = search.y_ss
-    converged, reason, n_stab = False, "", int(changed)
-    while True:
-        r, qte = point.factor()
-        expected = _expected_improvement(r, qte) / sse if sse > 0 else 0.0
-        if expected < tol:
-            converged, reason = True, "expected improvement below tol"
-            break
-        if it >= max_iter:
-            reason = f"max_iter = {max_iter} reached"
-            warnings.append(
-                f"PEM stopped at max_iter = {max_iter} while the loss was still decreasing "
-                f"(last relative change {_rel_change(history):.3g}, expected further "
-                f"relative improvement {expected:.3g}); raise identify.max_iter"
-            )
-            break
-        scale = np.linalg.norm(r, axis=0)
-        scale[scale == 0.0] = 1.0
-        accepted = False
-        while lam <= LM_LAMBDA_MAX:
-            p = _damped_step(r, qte, scale, lam)
-            trial, moved = stabilize(PolyBlock.from_parameters(theta + p, orders))
-            t_theta = trial.parameter_vector()
-            with np.errstate(all="ignore"):
-                t_point = search.evaluate(PolyBlock.from_parameters(t_theta, orders))
-            if math.isfinite(t_point.sse) and t_point.sse < sse:
-                accepted, lam_used = True, lam
-                lam = max(lam * LM_DOWN, LM_LAMBDA_MIN)
-                break
-            lam *= LM_UP
-        if not accepted:
-            if expected < NUMERICAL_FLOOR or sse <= ROUNDING_LOSS * y_ss:
-                converged, reason = True, "no further decrease at machine precision"
-            elif it == 0:
-                raise EstimationError(
-                    "PEM: the damped Gauss-Newton search found no decrease of the loss from "
-                    f"the start point (expected relative improvement {expected:.3g})",
-                    hint="try another identify.init, lower orders or better excitation",
-                )
-            else:
-                reason = "search stalled"
-                warnings.append(
-                    f"PEM search stalled after {it} iterations: no step decreases the loss "
-                    f"although the expected relative improvement is {expected:.3g}"
-                )
-            break
-        it += 1
-        n_stab += int(moved)
-        rel = (sse - t_point.sse) / sse
-        theta, point, sse = t_theta, t_point, t_point.sse
-        history.append(sse / n)
-        if progress is not None:
-            progress(it, max_iter)
-        if rel < tol and lam_used <= LM_UNDAMPED:
-            r, qte = point.factor()
-            converged, reason = True, "relative loss change below tol"
-            break
-    return {
-        "point": point, "r": r, "iterations": it, "converged": converged, "stop_reason": reason,
-        "loss_history": history, "warnings": warnings, "stabilized_steps": n_stab,
-    }  # fmt: skip
+    return damped_gauss_newton(
+        polys0, orders,
+        lambda theta: search.evaluate(PolyBlock.from_parameters(theta, orders)),
+        lambda point: point.sse, lambda point: point.factor(),
+        search.n, search.y_ss, max_iter, tol, progress,
+    )  # fmt: skip
 
 
 def fit_oe_streamed(records: StreamedRecords, cfg: IdentifyConfig, remove_mean: bool, progress):

@@ -44,20 +44,12 @@ from sysdiag.identify.subspace.estimators import (
     METHODS,
     ORDER_RULE,
     SEGMENT_SAMPLES,
-    _excitation_warnings,
     _refit,
     _remove_initial_response,
-    _stability_warnings,
-    _system_matrices,
     choose_block_rows,
+    system_from_r,
 )
 from sysdiag.identify.subspace.hankel import hankel_columns, r_factor
-from sysdiag.identify.subspace.realize import (
-    ZERO_SV_RTOL,
-    Blocks,
-    largest_log_gap,
-    projection_svd,
-)
 from sysdiag.model.ss_parameters import LAYOUT, ss_parameter_vector
 from sysdiag.model.statespace import X0_WINDOW_MAX, simulate_discrete_ss
 from sysdiag.model.types import Model, StateSpaceBlock
@@ -102,22 +94,7 @@ def fit_subspace_streamed(
     levels = means if remove_mean else np.zeros_like(means)
     records.levels = (levels[l:], levels[:l])
     r, n_columns = _r_factor(records, s, progress)
-    blocks = Blocks.from_r(r, s, m, l)
-    u_svd, sv = projection_svd(blocks)
-    if not sv[0] > 0:
-        raise EstimationError("the outputs carry no information: all singular values are zero")
-    n = cfg.order if cfg.order is not None else largest_log_gap(sv, l * (s - 1))
-    if sv[n - 1] <= ZERO_SV_RTOL * sv[0]:
-        rank = int(np.sum(sv > ZERO_SV_RTOL * sv[0]))
-        raise EstimationError(
-            f"order {n} exceeds the numerical rank {rank} of the weighted projection",
-            hint=f"use an order of at most {rank}",
-        )
-    warnings = _excitation_warnings(blocks)
-    ss, noise_info = _system_matrices(blocks, u_svd, sv, n, method, n_columns, cfg.stabilize)
-    if noise_info["kalman_gain"] != "riccati":
-        warnings.append(noise_info["kalman_gain"])
-    warnings.extend(_stability_warnings(noise_info, method))
+    _blocks, sv, n, ss, noise_info, warnings = system_from_r(r, n_columns, s, m, l, cfg, method)
     order = max(1, min(SIEVE_ORDER, sum(lengths) // SIEVE_SAMPLES_PER_LAG))
     fit, noise, res_mean, acf = _summary(records, ss, order)
     cov, cov_info = None, None

@@ -60,6 +60,51 @@ UNSTABLE_ABS = 1.0
 ORDER_RULE = "largest logarithmic gap of the singular values (SLICOT IB01OD with TOL < 0)"
 
 
+def system_from_r(r, n_columns: int, s: int, m: int, l: int, cfg, method: str):  # noqa: E741
+    """The state-space model from the R factor of the block-Hankel data (in memory or streamed).
+
+    Parameters
+    ----------
+    r : ndarray
+        R factor of the stacked past/future inputs and outputs (:func:`r_factor`).
+    n_columns : int
+        Columns of the Hankel matrices it summarises.
+    s, m, l : int
+        Block rows, inputs, outputs.
+    cfg : IdentifyConfig
+        ``order`` (None: the largest gap of the singular values) and ``stabilize``.
+    method : str
+        ``"n4sid"`` or ``"moesp"``.
+
+    Returns
+    -------
+    tuple
+        ``(blocks, singular_values, order, ss, noise_info, warnings)``.
+
+    Raises
+    ------
+    EstimationError
+        No information in the outputs, or an order above the projection's numerical rank.
+    """
+    blocks = Blocks.from_r(r, s, m, l)
+    u_svd, sv = projection_svd(blocks)
+    if not sv[0] > 0:
+        raise EstimationError("the outputs carry no information: all singular values are zero")
+    n = cfg.order if cfg.order is not None else largest_log_gap(sv, l * (s - 1))
+    if sv[n - 1] <= ZERO_SV_RTOL * sv[0]:
+        rank = int(np.sum(sv > ZERO_SV_RTOL * sv[0]))
+        raise EstimationError(
+            f"order {n} exceeds the numerical rank {rank} of the weighted projection",
+            hint=f"use an order of at most {rank}",
+        )
+    warnings = _excitation_warnings(blocks)
+    ss, noise_info = _system_matrices(blocks, u_svd, sv, n, method, n_columns, cfg.stabilize)
+    if noise_info["kalman_gain"] != "riccati":
+        warnings.append(noise_info["kalman_gain"])
+    warnings.extend(_stability_warnings(noise_info, method))
+    return blocks, sv, n, ss, noise_info, warnings
+
+
 def fit_subspace(
     datas: IOData | list[IOData],
     cfg: IdentifyConfig,
@@ -122,22 +167,7 @@ def fit_subspace(
     lengths = [rec.n_samples for rec in records]
     s = choose_block_rows(lengths, m, l, cfg.block_rows, cfg.order)
     r, n_columns = r_factor([(rec.u, rec.y) for rec in records], s, progress=progress)
-    blocks = Blocks.from_r(r, s, m, l)
-    u_svd, sv = projection_svd(blocks)
-    if not sv[0] > 0:
-        raise EstimationError("the outputs carry no information: all singular values are zero")
-    n = cfg.order if cfg.order is not None else largest_log_gap(sv, l * (s - 1))
-    if sv[n - 1] <= ZERO_SV_RTOL * sv[0]:
-        rank = int(np.sum(sv > ZERO_SV_RTOL * sv[0]))
-        raise EstimationError(
-            f"order {n} exceeds the numerical rank {rank} of the weighted projection",
-            hint=f"use an order of at most {rank}",
-        )
-    warnings = _excitation_warnings(blocks)
-    ss, noise_info = _system_matrices(blocks, u_svd, sv, n, method, n_columns, cfg.stabilize)
-    if noise_info["kalman_gain"] != "riccati":
-        warnings.append(noise_info["kalman_gain"])
-    warnings.extend(_stability_warnings(noise_info, method))
+    _blocks, sv, n, ss, noise_info, warnings = system_from_r(r, n_columns, s, m, l, cfg, method)
     fit, noise = fit_summary(ss, records)
     cov, cov_info = None, None
     if cfg.bootstrap > 0:
