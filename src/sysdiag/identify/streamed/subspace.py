@@ -26,18 +26,16 @@ from scipy import linalg
 from scipy.signal import lfilter
 
 from sysdiag.data import IOData
-from sysdiag.errors import ConfigError, EstimationError
+from sysdiag.errors import ConfigError
 from sysdiag.identify.config import IdentifyConfig
 from sysdiag.identify.criteria import sse_criteria
 from sysdiag.identify.streamed.passes import StreamedRecords, moment_pass
 from sysdiag.identify.subspace.covariance import (
     MAX_BOOTSTRAP_SAMPLES,
-    MIN_REPLICATES,
     SIEVE_BURN_IN,
     SIEVE_ORDER,
     SIEVE_SAMPLES_PER_LAG,
-    align,
-    replicate_records,
+    replicate_covariance,
 )
 from sysdiag.identify.subspace.estimators import (
     CHUNK_COLUMNS,
@@ -50,7 +48,7 @@ from sysdiag.identify.subspace.estimators import (
     system_from_r,
 )
 from sysdiag.identify.subspace.hankel import hankel_columns, r_factor
-from sysdiag.model.ss_parameters import LAYOUT, ss_parameter_vector
+from sysdiag.model.ss_parameters import LAYOUT
 from sysdiag.model.statespace import X0_WINDOW_MAX, simulate_discrete_ss
 from sysdiag.model.types import Model, StateSpaceBlock
 
@@ -328,24 +326,9 @@ def _bootstrap(records: StreamedRecords, ss: StateSpaceBlock, refit, cfg, acf, o
     for stream, k in zip(records.streams, used_n, strict=True):
         rec = stream.read(0, k)
         used.append(IOData(rec.u - u0, rec.y - y0, rec.ts, rec.inputs, rec.outputs, rec.t0))
-    rng = np.random.default_rng(cfg.bootstrap_seed)
-    thetas = []
-    for _ in range(int(cfg.bootstrap)):
-        reps = replicate_records(ss, used, polys, white, rng)
-        try:
-            with np.errstate(all="ignore"):
-                est = refit(reps)
-                theta = ss_parameter_vector(align(est, ss))
-        except (EstimationError, np.linalg.LinAlgError, ValueError):
-            continue
-        if np.all(np.isfinite(theta)):
-            thetas.append(theta)
-    info["succeeded"] = len(thetas)
-    if len(thetas) < MIN_REPLICATES:
-        info["note"] = f"only {len(thetas)} replicates could be estimated: no covariance"
-        return None, info
-    cov = np.cov(np.array(thetas), rowvar=False) * info["scale"]
-    return 0.5 * (cov + cov.T), info
+    return replicate_covariance(
+        ss, used, polys, white, cfg.bootstrap_seed, cfg.bootstrap, refit, info
+    )
 
 
 def _whitened_rows(records, ss, polys, means, index: np.ndarray) -> np.ndarray:

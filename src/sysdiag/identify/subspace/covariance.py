@@ -227,6 +227,33 @@ def bootstrap_covariance(
     order = max(1, min(SIEVE_ORDER, n_tot // SIEVE_SAMPLES_PER_LAG))
     polys, white = sieve(noise, order)
     info["noise_ar_order"] = order
+    return replicate_covariance(ss, used, polys, white, seed, replicates, refit, info)
+
+
+def replicate_covariance(ss, used, polys, white, seed: int, replicates: int, refit, info: dict):
+    """The bootstrap covariance of the model's parameters from ``replicates`` refits of
+    replicated records (the noise redrawn from ``white`` through the sieve ``polys``).
+
+    Parameters
+    ----------
+    ss : StateSpaceBlock
+        The estimate the replicates are aligned to.
+    used : list of IOData
+        The records the replicates are built on (levels removed).
+    polys, white
+        The noise sieve and its whitened rows (:func:`sieve`, or drawn from a long record).
+    seed, replicates : int
+        The replicates' seed and number.
+    refit : callable
+        ``refit(records) -> StateSpaceBlock``.
+    info : dict
+        The covariance record, with its ``scale``; ``succeeded`` and ``note`` are set here.
+
+    Returns
+    -------
+    (ndarray or None, dict)
+        The covariance (None with fewer than :data:`MIN_REPLICATES` successes) and ``info``.
+    """
     rng = np.random.default_rng(seed)
     thetas = []
     for _ in range(int(replicates)):
