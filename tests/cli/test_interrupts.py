@@ -6,6 +6,8 @@ arrives (moments drawn from a fixed seed), then checks the folder holds only the
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import signal
 import subprocess
@@ -112,3 +114,32 @@ def test_long_identify_stopped_at_ten_moments(tmp_path, long_record, sig):
         r = _stop_at(cmd, tmp_path, sig, float(moment))
         assert r.returncode == EXIT_CODES[sig], r.stderr
         assert sorted(os.listdir(tmp_path)) == ["data.h5"], f"left behind at {moment:.2f} s"
+
+
+def test_a_failure_after_a_swallowed_signal_is_reported_as_the_interrupt(tmp_path, monkeypatch):
+    """A stop signal whose exception a library swallowed (an HDF5 callback, an import it cut
+    short) lets the run go on half-done until something fails: exit 130 and the interrupt
+    line, not an internal error (the CI saw "module 'numpy' has no attribute 'column_stack'"
+    after a SIGINT that landed in numpy's import)."""
+    import sysdiag.pipeline.identify as pipeline_identify
+    from sysdiag.artifacts.atomic import clear_interrupt, note_interrupt
+    from sysdiag.cli.main import run
+
+    def half_done(*args, **kwargs):
+        note_interrupt(signal.SIGINT)  # what the handler records before its exception is lost
+        raise AttributeError("module 'numpy' has no attribute 'column_stack'")
+
+    monkeypatch.setattr(pipeline_identify, "run_identify", half_done)
+    data = tmp_path / "data.csv"
+    data.write_text("time,u,y\n0,1,2\n0.1,2,3\n0.2,3,4\n", encoding="utf-8")
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            code = run(["identify", str(data), "-o", str(tmp_path / "model.json")])
+    finally:
+        clear_interrupt()  # the recorded signal must not reach the tests that follow
+    assert code == EXIT_CODES[signal.SIGINT], err.getvalue()
+    assert err.getvalue().strip() == (
+        "error: interrupted by SIGINT; unfinished outputs were discarded"
+    )
+    assert sorted(os.listdir(tmp_path)) == ["data.csv"]

@@ -127,6 +127,27 @@ def _stop_on_signals():
             signal.signal(s, handler)
 
 
+def _interrupt_behind() -> Interrupted | None:
+    """The stop signal recorded before a failure, if one was: the failure is its consequence.
+
+    A signal's :class:`Interrupted` can be swallowed where it lands (HDF5 callbacks; an import
+    it cuts short leaves a half-initialised module behind, whose use then fails later with an
+    ``AttributeError``), so the run goes on half-done and fails: that failure is reported as the
+    interruption it follows, not as a bug.
+    """
+    try:
+        raise_if_interrupted()
+    except Interrupted as exc:
+        return exc
+    return None
+
+
+def _report_interrupt(exc: Interrupted) -> int:
+    name = signal.Signals(exc.signum).name
+    click.echo(f"error: interrupted by {name}; unfinished outputs were discarded", err=True)
+    return exc.exit_code
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the command line with ``argv`` and return the exit code (never raises)."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -139,10 +160,10 @@ def run(argv: list[str] | None = None) -> int:
             raise_if_interrupted()  # a signal some library swallowed still stops the run
         return EXIT_OK
     except Interrupted as exc:
-        name = signal.Signals(exc.signum).name
-        click.echo(f"error: interrupted by {name}; unfinished outputs were discarded", err=True)
-        return exc.exit_code
+        return _report_interrupt(exc)
     except SysdiagError as exc:
+        if (stopped := _interrupt_behind()) is not None:
+            return _report_interrupt(stopped)
         if debug:
             traceback.print_exc()
         click.echo(f"error: {exc.one_line()}", err=True)
@@ -166,6 +187,8 @@ def run(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         return EXIT_OK
     except Exception as exc:  # a bug: keep the one-line contract unless --debug
+        if (stopped := _interrupt_behind()) is not None:
+            return _report_interrupt(stopped)
         if debug:
             traceback.print_exc()
         click.echo(
