@@ -38,13 +38,12 @@ from sysdiag.identify.subspace.covariance import (
     replicate_covariance,
 )
 from sysdiag.identify.subspace.estimators import (
-    CHUNK_COLUMNS,
     METHODS,
-    ORDER_RULE,
     SEGMENT_SAMPLES,
     _refit,
     _remove_initial_response,
     choose_block_rows,
+    fit_info,
     system_from_r,
 )
 from sysdiag.identify.subspace.hankel import hankel_columns, r_factor
@@ -104,19 +103,8 @@ def fit_subspace_streamed(
         cov, cov_info = _bootstrap(records, ss, refit, cfg, acf, order)
         if cov is None:
             warnings.append(f"no parameter covariance: {cov_info['note']}")
-    info = {
-        "method": method,
-        "block_rows": s,
-        "order": n,
-        "order_selection": "given" if cfg.order is not None else ORDER_RULE,
-        "singular_values": sv.tolist(),
-        "n_hankel_columns": n_columns,
-        "r_factor": f"sequential QR over chunks of {CHUNK_COLUMNS} Hankel columns (unscaled)",
-        **noise_info,
-        "n_records": len(records.streams),
-        "covariance": cov_info,
-        "warnings": warnings,
-    }
+    n_rec = len(records.streams)
+    info = fit_info(method, s, n, cfg, sv, n_columns, noise_info, n_rec, cov_info, warnings)
     model = Model(
         structure="ss",
         ts=records.ts,

@@ -60,6 +60,24 @@ UNSTABLE_ABS = 1.0
 ORDER_RULE = "largest logarithmic gap of the singular values (SLICOT IB01OD with TOL < 0)"
 
 
+def fit_info(method, s, n, cfg, sv, n_columns, noise_info, n_records, cov_info, warnings) -> dict:
+    """The ``info`` of a subspace model (in memory or streamed): method, block rows, order and
+    how it was chosen, singular values, the R factor, the noise model, the covariance record."""
+    return {
+        "method": method,
+        "block_rows": s,
+        "order": n,
+        "order_selection": "given" if cfg.order is not None else ORDER_RULE,
+        "singular_values": sv.tolist(),
+        "n_hankel_columns": n_columns,
+        "r_factor": f"sequential QR over chunks of {CHUNK_COLUMNS} Hankel columns (unscaled)",
+        **noise_info,
+        "n_records": n_records,
+        "covariance": cov_info,
+        "warnings": warnings,
+    }
+
+
 def system_from_r(r, n_columns: int, s: int, m: int, l: int, cfg, method: str):  # noqa: E741
     """The state-space model from the R factor of the block-Hankel data (in memory or streamed).
 
@@ -178,19 +196,7 @@ def fit_subspace(
         cov, cov_info = bootstrap_covariance(ss, records, refit, cfg.bootstrap, cfg.bootstrap_seed)
         if cov is None:
             warnings.append(f"no parameter covariance: {cov_info['note']}")
-    info = {
-        "method": method,
-        "block_rows": s,
-        "order": n,
-        "order_selection": "given" if cfg.order is not None else ORDER_RULE,
-        "singular_values": sv.tolist(),
-        "n_hankel_columns": n_columns,
-        "r_factor": f"sequential QR over chunks of {CHUNK_COLUMNS} Hankel columns (unscaled)",
-        **noise_info,
-        "n_records": len(records),
-        "covariance": cov_info,
-        "warnings": warnings,
-    }
+    info = fit_info(method, s, n, cfg, sv, n_columns, noise_info, len(records), cov_info, warnings)
     first = records[0]
     return Model(
         structure="ss",
